@@ -1,0 +1,462 @@
+//! Configuration of the simulated devices, as TOML (the `config` string of `open`).
+//!
+//! Every field has a documented default; unknown keys, wrong types and out-of-range values are
+//! rejected with a message naming the field. An empty string gives the defaults.
+//!
+//! ```toml
+//! seed = 7                       # sensor noise is deterministic for a seed
+//!
+//! [master]                       # the handle
+//! mass = 0.2                     # kg
+//! damping = 2.0                  # N s/m
+//! max_force = 12.0               # N
+//! operator = { kind = "hand", stiffness = 200.0, damping = 10.0,
+//!              path = { kind = "sine", center = [0, 0, 0], axis = [0, 0, 1], amplitude = 0.01, frequency = 0.5 } }
+//!
+//! [slave]                        # the tool
+//! bandwidth = 20.0               # Hz, position loop
+//! environment = { kind = "wall", point = [0, 0, -0.01], normal = [0, 0, 1], stiffness = 2000.0, damping = 5.0 }
+//!
+//! [fingertip]
+//! bandwidth = 8.0                # Hz (about 20 ms lag)
+//! ```
+
+use haptix::units::Aabb;
+use haptix::{Error, Result, Vec3};
+use serde::Deserialize;
+
+/// The whole configuration string.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Seed of the sensor noise (default 0).
+    pub seed: u64,
+    /// The master handle, for `master` and `master-fingertip`.
+    pub master: Option<MasterConfig>,
+    /// The slave tool, for `slave`.
+    pub slave: Option<SlaveConfig>,
+    /// The fingertip display, for `fingertip` and `master-fingertip`.
+    pub fingertip: Option<FingertipConfig>,
+}
+
+impl SimConfig {
+    /// Parses and validates a TOML configuration string; `""` gives the defaults.
+    pub fn from_toml(text: &str) -> Result<SimConfig> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| Error::config(format!("sim: {e}")))?;
+        if let Some(m) = &cfg.master {
+            m.validate()?;
+        }
+        if let Some(s) = &cfg.slave {
+            s.validate()?;
+        }
+        if let Some(f) = &cfg.fingertip {
+            f.validate()?;
+        }
+        Ok(cfg)
+    }
+}
+
+fn positive(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::config(format!("sim: `{name}` must be finite and > 0, got {v}")))
+    }
+}
+
+fn non_negative(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::config(format!("sim: `{name}` must be finite and >= 0, got {v}")))
+    }
+}
+
+fn finite_vec(name: &str, v: Vec3) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::config(format!("sim: `{name}` must be finite, got {v}")))
+    }
+}
+
+fn valid_box(name: &str, b: &Aabb) -> Result<()> {
+    if b.is_valid() {
+        Ok(())
+    } else {
+        Err(Error::config(format!("sim: `{name}` needs finite min <= max on every axis")))
+    }
+}
+
+/// The simulated master handle: a point mass with viscous damping in a box workspace.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MasterConfig {
+    /// Effective mass of the handle (kg). Default 0.2.
+    pub mass: f64,
+    /// Viscous damping (N s/m). Default 2.0.
+    pub damping: f64,
+    /// Largest force rendered (N). Default 12.0 (an Omega 3 class device).
+    pub max_force: f64,
+    /// Largest trusted speed (m/s). Default 1.0.
+    pub max_velocity: f64,
+    /// Workspace (m): the handle stops at its faces. Default a 16 cm cube centred on the origin.
+    pub workspace: Aabb,
+    /// Where the handle starts (m). Default the origin.
+    pub start: Vec3,
+    /// The operator's hand on the handle. Default none (the handle moves only under rendered force).
+    pub operator: OperatorConfig,
+    /// Scripted button presses.
+    pub buttons: Vec<ButtonPress>,
+}
+
+impl Default for MasterConfig {
+    fn default() -> Self {
+        MasterConfig {
+            mass: 0.2,
+            damping: 2.0,
+            max_force: 12.0,
+            max_velocity: 1.0,
+            workspace: Aabb::centered(Vec3::splat(0.08)),
+            start: Vec3::ZERO,
+            operator: OperatorConfig::None,
+            buttons: Vec::new(),
+        }
+    }
+}
+
+impl MasterConfig {
+    fn validate(&self) -> Result<()> {
+        positive("master.mass", self.mass)?;
+        non_negative("master.damping", self.damping)?;
+        non_negative("master.max_force", self.max_force)?;
+        non_negative("master.max_velocity", self.max_velocity)?;
+        valid_box("master.workspace", &self.workspace)?;
+        finite_vec("master.start", self.start)?;
+        if !self.workspace.contains(self.start) {
+            return Err(Error::config("sim: `master.start` lies outside `master.workspace`"));
+        }
+        self.operator.validate()?;
+        for b in &self.buttons {
+            if b.button > 31 {
+                return Err(Error::config(format!("sim: button {} out of range 0..=31", b.button)));
+            }
+            if !(b.press.is_finite() && b.release.is_finite() && b.press <= b.release) {
+                return Err(Error::config("sim: a button needs finite `press` <= `release` (s)"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One scripted button press.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ButtonPress {
+    /// Button number (bit in `MasterState::buttons`), 0..=31.
+    pub button: u32,
+    /// Press time (s since start).
+    pub press: f64,
+    /// Release time (s since start).
+    pub release: f64,
+}
+
+/// The operator's hand, coupled to the handle by an impedance and following an intended path.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum OperatorConfig {
+    /// No hand on the handle.
+    #[default]
+    None,
+    /// A hand: `F = stiffness (x_intent - x) + damping (v_intent - v)`.
+    Hand {
+        /// Hand stiffness k_h (N/m), typically about 200.
+        stiffness: f64,
+        /// Hand damping b_h (N s/m), typically about 10.
+        damping: f64,
+        /// The intended path.
+        path: PathConfig,
+    },
+}
+
+impl OperatorConfig {
+    fn validate(&self) -> Result<()> {
+        match self {
+            OperatorConfig::None => Ok(()),
+            OperatorConfig::Hand { stiffness, damping, path } => {
+                non_negative("master.operator.stiffness", *stiffness)?;
+                non_negative("master.operator.damping", *damping)?;
+                path.validate()
+            }
+        }
+    }
+}
+
+/// An intended path of the hand, as a function of time since start.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum PathConfig {
+    /// Stay at `position` (m).
+    Hold {
+        /// Where (m).
+        position: Vec3,
+    },
+    /// Move from `start` (m) at constant `velocity` (m/s).
+    Line {
+        /// Start (m).
+        start: Vec3,
+        /// Velocity (m/s).
+        velocity: Vec3,
+    },
+    /// Oscillate: `center + axis amplitude sin(2 pi frequency t)`.
+    Sine {
+        /// Centre (m).
+        center: Vec3,
+        /// Direction (normalised here).
+        axis: Vec3,
+        /// Amplitude (m).
+        amplitude: f64,
+        /// Frequency (Hz).
+        frequency: f64,
+    },
+    /// Piecewise-linear through `points` (m) at `times` (s, increasing); held after the last.
+    Waypoints {
+        /// Times (s), strictly increasing.
+        times: Vec<f64>,
+        /// Points (m), one per time.
+        points: Vec<Vec3>,
+    },
+}
+
+impl PathConfig {
+    fn validate(&self) -> Result<()> {
+        match self {
+            PathConfig::Hold { position } => finite_vec("path.position", *position),
+            PathConfig::Line { start, velocity } => {
+                finite_vec("path.start", *start)?;
+                finite_vec("path.velocity", *velocity)
+            }
+            PathConfig::Sine { center, axis, amplitude, frequency } => {
+                finite_vec("path.center", *center)?;
+                finite_vec("path.axis", *axis)?;
+                if axis.length() < 1e-12 {
+                    return Err(Error::config("sim: `path.axis` must be non-zero"));
+                }
+                non_negative("path.amplitude", *amplitude)?;
+                non_negative("path.frequency", *frequency)
+            }
+            PathConfig::Waypoints { times, points } => {
+                if times.is_empty() || times.len() != points.len() {
+                    return Err(Error::config("sim: `path.times` and `path.points` need the same non-zero length"));
+                }
+                if times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| w[1] <= w[0]) {
+                    return Err(Error::config("sim: `path.times` must be finite and strictly increasing"));
+                }
+                points.iter().try_for_each(|p| finite_vec("path.points", *p))
+            }
+        }
+    }
+
+    /// The intended position (m) and velocity (m/s) at time `t` (s).
+    pub fn at(&self, t: f64) -> (Vec3, Vec3) {
+        match self {
+            PathConfig::Hold { position } => (*position, Vec3::ZERO),
+            PathConfig::Line { start, velocity } => (*start + *velocity * t, *velocity),
+            PathConfig::Sine { center, axis, amplitude, frequency } => {
+                let w = std::f64::consts::TAU * frequency;
+                let a = axis.normalize();
+                (*center + a * amplitude * (w * t).sin(), a * amplitude * w * (w * t).cos())
+            }
+            PathConfig::Waypoints { times, points } => {
+                let last = times.len() - 1;
+                if t <= times[0] {
+                    return (points[0], Vec3::ZERO);
+                }
+                if t >= times[last] {
+                    return (points[last], Vec3::ZERO);
+                }
+                let i = times.partition_point(|&ti| ti <= t) - 1;
+                let span = times[i + 1] - times[i];
+                let s = (t - times[i]) / span;
+                let v = (points[i + 1] - points[i]) / span;
+                (points[i].lerp(points[i + 1], s), v)
+            }
+        }
+    }
+}
+
+/// The simulated slave tool: a mass on a second-order position loop, touching an environment.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlaveConfig {
+    /// Tool mass (kg). Default 0.2.
+    pub mass: f64,
+    /// Position-loop bandwidth: natural frequency (Hz). Default 20.
+    pub bandwidth: f64,
+    /// Position-loop damping ratio. Default 0.7.
+    pub damping_ratio: f64,
+    /// Largest actuator force (N). Default 20.
+    pub max_force: f64,
+    /// Largest trusted speed (m/s). Default 1.0.
+    pub max_velocity: f64,
+    /// Workspace (m). Default a 20 cm cube centred on the origin.
+    pub workspace: Aabb,
+    /// Where the tool starts (m). Default the origin.
+    pub start: Vec3,
+    /// Standard deviation of the contact-force sensor's noise per axis (N). Default 0.01.
+    pub sensor_noise: f64,
+    /// What the tool touches. Default free space.
+    pub environment: EnvironmentConfig,
+}
+
+impl Default for SlaveConfig {
+    fn default() -> Self {
+        SlaveConfig {
+            mass: 0.2,
+            bandwidth: 20.0,
+            damping_ratio: 0.7,
+            max_force: 20.0,
+            max_velocity: 1.0,
+            workspace: Aabb::centered(Vec3::splat(0.1)),
+            start: Vec3::ZERO,
+            sensor_noise: 0.01,
+            environment: EnvironmentConfig::Free,
+        }
+    }
+}
+
+impl SlaveConfig {
+    fn validate(&self) -> Result<()> {
+        positive("slave.mass", self.mass)?;
+        positive("slave.bandwidth", self.bandwidth)?;
+        positive("slave.damping_ratio", self.damping_ratio)?;
+        non_negative("slave.max_force", self.max_force)?;
+        non_negative("slave.max_velocity", self.max_velocity)?;
+        non_negative("slave.sensor_noise", self.sensor_noise)?;
+        valid_box("slave.workspace", &self.workspace)?;
+        finite_vec("slave.start", self.start)?;
+        if !self.workspace.contains(self.start) {
+            return Err(Error::config("sim: `slave.start` lies outside `slave.workspace`"));
+        }
+        self.environment.validate()
+    }
+}
+
+/// What the slave tool touches.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum EnvironmentConfig {
+    /// Nothing.
+    #[default]
+    Free,
+    /// A flat spring-damper wall ([`haptix::env::Wall`]).
+    Wall {
+        /// A point on the surface (m).
+        point: Vec3,
+        /// Outward normal.
+        normal: Vec3,
+        /// Stiffness (N/m).
+        stiffness: f64,
+        /// Damping (N s/m).
+        damping: f64,
+    },
+}
+
+impl EnvironmentConfig {
+    fn validate(&self) -> Result<()> {
+        match self {
+            EnvironmentConfig::Free => Ok(()),
+            EnvironmentConfig::Wall { point, normal, stiffness, damping } => {
+                haptix::env::Wall::new(*point, *normal, *stiffness, *damping)
+                    .map(|_| ())
+                    .map_err(|e| Error::config(format!("sim: slave.environment: {e}")))
+            }
+        }
+    }
+
+    /// Builds the environment.
+    pub fn build(&self) -> Result<Box<dyn haptix::env::Environment>> {
+        Ok(match self {
+            EnvironmentConfig::Free => Box::new(haptix::env::FreeSpace),
+            EnvironmentConfig::Wall { point, normal, stiffness, damping } => {
+                Box::new(haptix::env::Wall::new(*point, *normal, *stiffness, *damping)?)
+            }
+        })
+    }
+}
+
+/// The simulated fingertip display: a first-order actuator behind the device's force limits.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FingertipConfig {
+    /// Actuator bandwidth (Hz); 8 Hz is a time constant of about 20 ms. Default 8.
+    pub bandwidth: f64,
+    /// Largest fingertip force (N). Default 5.
+    pub max_force: f64,
+    /// Largest platform tilt (degrees): bounds the tangential part against the normal. Default 30.
+    pub max_tilt_deg: f64,
+    /// Standard deviation of each platform force sensor's noise (N). Default 0.005.
+    pub sensor_noise: f64,
+}
+
+impl Default for FingertipConfig {
+    fn default() -> Self {
+        FingertipConfig { bandwidth: 8.0, max_force: 5.0, max_tilt_deg: 30.0, sensor_noise: 0.005 }
+    }
+}
+
+impl FingertipConfig {
+    fn validate(&self) -> Result<()> {
+        positive("fingertip.bandwidth", self.bandwidth)?;
+        non_negative("fingertip.max_force", self.max_force)?;
+        non_negative("fingertip.sensor_noise", self.sensor_noise)?;
+        if !(self.max_tilt_deg.is_finite() && (0.0..90.0).contains(&self.max_tilt_deg)) {
+            return Err(Error::config("sim: `fingertip.max_tilt_deg` must be in [0, 90)"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_string_is_defaults() {
+        assert_eq!(SimConfig::from_toml("").unwrap(), SimConfig::default());
+    }
+
+    #[test]
+    fn garbage_is_a_clear_config_error() {
+        for bad in [
+            "this is not toml",
+            "seed = \"seven\"",
+            "colour = 3",
+            "[master]\nmass = -1.0",
+            "[master]\nmass = nan",
+            "[slave]\nbandwidth = 0.0",
+            "[master]\nstart = [1.0, 0.0, 0.0]",
+            "[master.operator]\nkind = \"robot\"",
+            "[master.operator]\nkind = \"hand\"\nstiffness = 200.0\ndamping = 10.0\npath = { kind = \"waypoints\", times = [1.0, 0.5], points = [[0,0,0],[0,0,0]] }",
+            "[slave.environment]\nkind = \"wall\"\npoint = [0,0,0]\nnormal = [0,0,0]\nstiffness = 1.0\ndamping = 0.0",
+            "[fingertip]\nmax_tilt_deg = 95.0",
+        ] {
+            let e = SimConfig::from_toml(bad).unwrap_err();
+            assert_eq!(e.kind(), haptix::ErrorKind::Config, "{bad}: {e}");
+            assert!(e.to_string().starts_with("configuration: sim:"), "{e}");
+        }
+    }
+
+    #[test]
+    fn paths() {
+        let line = PathConfig::Line { start: Vec3::ZERO, velocity: Vec3::new(0.0, 0.0, 0.005) };
+        assert_eq!(line.at(2.0).0, Vec3::new(0.0, 0.0, 0.01));
+        let sine = PathConfig::Sine { center: Vec3::ZERO, axis: Vec3::Z * 3.0, amplitude: 0.002, frequency: 0.25 };
+        let (x, v) = sine.at(1.0);
+        assert!((x.z - 0.002).abs() < 1e-15 && v.z.abs() < 1e-15);
+        let wp = PathConfig::Waypoints { times: vec![0.0, 2.0], points: vec![Vec3::ZERO, Vec3::X * 0.02] };
+        let (x, v) = wp.at(0.5);
+        assert!((x.x - 0.005).abs() < 1e-15 && (v.x - 0.01).abs() < 1e-15);
+        assert_eq!(wp.at(5.0), (Vec3::X * 0.02, Vec3::ZERO));
+    }
+}

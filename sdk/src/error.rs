@@ -1,0 +1,261 @@
+//! Errors of the haptix API.
+//!
+//! One [`Error`] type for every fallible call, with a [`Error::kind`] that maps one-to-one onto the
+//! C ABI's `uint32_t` status codes ([`crate::abi`]), so an error keeps its meaning across a plugin
+//! boundary and back.
+
+use std::path::PathBuf;
+
+use crate::abi;
+
+/// The result of a haptix call.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// What kind of failure an [`Error`] is: stable, matchable, and the same as the ABI status code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// An argument was out of range, malformed or inconsistent.
+    InvalidArgument,
+    /// A required pointer was NULL (C callers only).
+    NullPointer,
+    /// A string was not valid UTF-8.
+    InvalidUtf8,
+    /// A command or value was NaN or infinite; it was not applied.
+    NotFinite,
+    /// No such plugin, device or extension.
+    NotFound,
+    /// The device does not support this role, mode or call.
+    Unsupported,
+    /// The device has not been started, or has been stopped (forces are off).
+    NotStarted,
+    /// The device is latched in its fault state and outputs zero force.
+    Faulted,
+    /// The device or its driver reported an error.
+    Device,
+    /// A caller-provided buffer was too small.
+    BufferTooSmall,
+    /// A plugin file was refused by the loader.
+    PluginRefused,
+    /// A configuration string or file was rejected.
+    Config,
+    /// Operating-system I/O failed.
+    Io,
+    /// Code panicked; the panic was caught at the boundary.
+    Panic,
+    /// A timeout or watchdog expired.
+    Timeout,
+}
+
+impl ErrorKind {
+    /// The ABI status code of this kind.
+    pub fn status(self) -> abi::haptix_status {
+        match self {
+            ErrorKind::InvalidArgument => abi::HAPTIX_STATUS_INVALID_ARGUMENT,
+            ErrorKind::NullPointer => abi::HAPTIX_STATUS_NULL_POINTER,
+            ErrorKind::InvalidUtf8 => abi::HAPTIX_STATUS_INVALID_UTF8,
+            ErrorKind::NotFinite => abi::HAPTIX_STATUS_NOT_FINITE,
+            ErrorKind::NotFound => abi::HAPTIX_STATUS_NOT_FOUND,
+            ErrorKind::Unsupported => abi::HAPTIX_STATUS_UNSUPPORTED,
+            ErrorKind::NotStarted => abi::HAPTIX_STATUS_NOT_STARTED,
+            ErrorKind::Faulted => abi::HAPTIX_STATUS_FAULTED,
+            ErrorKind::Device => abi::HAPTIX_STATUS_DEVICE_ERROR,
+            ErrorKind::BufferTooSmall => abi::HAPTIX_STATUS_BUFFER_TOO_SMALL,
+            ErrorKind::PluginRefused => abi::HAPTIX_STATUS_PLUGIN_REFUSED,
+            ErrorKind::Config => abi::HAPTIX_STATUS_CONFIG,
+            ErrorKind::Io => abi::HAPTIX_STATUS_IO,
+            ErrorKind::Panic => abi::HAPTIX_STATUS_PANIC,
+            ErrorKind::Timeout => abi::HAPTIX_STATUS_TIMEOUT,
+        }
+    }
+
+    /// The kind of an ABI status code; `None` for `HAPTIX_STATUS_OK`. Unknown codes (from a newer
+    /// plugin) read as [`ErrorKind::Device`], never as a panic.
+    pub fn from_status(status: abi::haptix_status) -> Option<ErrorKind> {
+        Some(match status {
+            abi::HAPTIX_STATUS_OK => return None,
+            abi::HAPTIX_STATUS_INVALID_ARGUMENT => ErrorKind::InvalidArgument,
+            abi::HAPTIX_STATUS_NULL_POINTER => ErrorKind::NullPointer,
+            abi::HAPTIX_STATUS_INVALID_UTF8 => ErrorKind::InvalidUtf8,
+            abi::HAPTIX_STATUS_NOT_FINITE => ErrorKind::NotFinite,
+            abi::HAPTIX_STATUS_NOT_FOUND => ErrorKind::NotFound,
+            abi::HAPTIX_STATUS_UNSUPPORTED => ErrorKind::Unsupported,
+            abi::HAPTIX_STATUS_NOT_STARTED => ErrorKind::NotStarted,
+            abi::HAPTIX_STATUS_FAULTED => ErrorKind::Faulted,
+            abi::HAPTIX_STATUS_BUFFER_TOO_SMALL => ErrorKind::BufferTooSmall,
+            abi::HAPTIX_STATUS_PLUGIN_REFUSED => ErrorKind::PluginRefused,
+            abi::HAPTIX_STATUS_CONFIG => ErrorKind::Config,
+            abi::HAPTIX_STATUS_IO => ErrorKind::Io,
+            abi::HAPTIX_STATUS_PANIC => ErrorKind::Panic,
+            abi::HAPTIX_STATUS_TIMEOUT => ErrorKind::Timeout,
+            _ => ErrorKind::Device,
+        })
+    }
+
+    /// A short fixed description, the text of `haptix_status_describe`.
+    pub fn describe(self) -> &'static str {
+        match self {
+            ErrorKind::InvalidArgument => "invalid argument",
+            ErrorKind::NullPointer => "a required pointer was NULL",
+            ErrorKind::InvalidUtf8 => "a string was not valid UTF-8",
+            ErrorKind::NotFinite => "a value was NaN or infinite and was not applied",
+            ErrorKind::NotFound => "not found",
+            ErrorKind::Unsupported => "not supported by this device",
+            ErrorKind::NotStarted => "the device is not started; forces are off",
+            ErrorKind::Faulted => "the device is faulted and outputs zero force",
+            ErrorKind::Device => "the device reported an error",
+            ErrorKind::BufferTooSmall => "the buffer is too small",
+            ErrorKind::PluginRefused => "the plugin was refused by the loader",
+            ErrorKind::Config => "the configuration was rejected",
+            ErrorKind::Io => "I/O error",
+            ErrorKind::Panic => "a panic was caught at the boundary; the device is faulted",
+            ErrorKind::Timeout => "a timeout or watchdog expired",
+        }
+    }
+}
+
+/// A haptix error: a [`ErrorKind`] and a message that says what and where.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An argument was out of range, malformed or inconsistent.
+    #[error("invalid argument: {0}")]
+    InvalidArgument(String),
+    /// A command or value was NaN or infinite; it was not applied.
+    #[error("{0} is not finite (NaN or infinite); the command was not applied")]
+    NotFinite(&'static str),
+    /// No such plugin, device or extension.
+    #[error("not found: {0}")]
+    NotFound(String),
+    /// The device does not support this role, mode or call.
+    #[error("unsupported: {0}")]
+    Unsupported(String),
+    /// The device has not been started, or has been stopped.
+    #[error("device {0} is not started; forces are off")]
+    NotStarted(String),
+    /// The device is latched faulted and outputs zero force.
+    #[error("device {device} is faulted: {reason}")]
+    Faulted {
+        /// The device id.
+        device: String,
+        /// Why it faulted.
+        reason: String,
+    },
+    /// The device or its driver reported an error.
+    #[error("device {device}: {message}")]
+    Device {
+        /// The device id.
+        device: String,
+        /// The driver's message.
+        message: String,
+    },
+    /// A plugin file was refused by the loader.
+    #[error("plugin {}: refused: {reason}", path.display())]
+    PluginRefused {
+        /// The file.
+        path: PathBuf,
+        /// Why: not a shared library, no entry symbol, ABI mismatch, ...
+        reason: String,
+    },
+    /// A configuration string or file was rejected.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// Code panicked; the panic was caught at the boundary.
+    #[error("panic in {0}; the device is latched faulted")]
+    Panic(String),
+    /// A timeout or watchdog expired.
+    #[error("timeout: {0}")]
+    Timeout(String),
+    /// A status code that came across the C ABI, with the other side's message when it gave one.
+    #[error("{}: {message}", kind.describe())]
+    Status {
+        /// The kind the code stands for.
+        kind: ErrorKind,
+        /// The message from the other side (or the fixed description).
+        message: String,
+    },
+    /// Operating-system I/O failed.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
+impl Error {
+    /// What kind of failure this is.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Error::InvalidArgument(_) => ErrorKind::InvalidArgument,
+            Error::NotFinite(_) => ErrorKind::NotFinite,
+            Error::NotFound(_) => ErrorKind::NotFound,
+            Error::Unsupported(_) => ErrorKind::Unsupported,
+            Error::NotStarted(_) => ErrorKind::NotStarted,
+            Error::Faulted { .. } => ErrorKind::Faulted,
+            Error::Device { .. } => ErrorKind::Device,
+            Error::PluginRefused { .. } => ErrorKind::PluginRefused,
+            Error::Config(_) => ErrorKind::Config,
+            Error::Panic(_) => ErrorKind::Panic,
+            Error::Timeout(_) => ErrorKind::Timeout,
+            Error::Status { kind, .. } => *kind,
+            Error::Io(_) => ErrorKind::Io,
+        }
+    }
+
+    /// The ABI status code of this error.
+    pub fn status(&self) -> abi::haptix_status {
+        self.kind().status()
+    }
+
+    /// Shorthand for an [`Error::InvalidArgument`].
+    pub fn invalid(message: impl Into<String>) -> Self {
+        Error::InvalidArgument(message.into())
+    }
+
+    /// Shorthand for an [`Error::Config`].
+    pub fn config(message: impl Into<String>) -> Self {
+        Error::Config(message.into())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn status_round_trips_for_every_kind() {
+        let kinds = [
+            ErrorKind::InvalidArgument,
+            ErrorKind::NullPointer,
+            ErrorKind::InvalidUtf8,
+            ErrorKind::NotFinite,
+            ErrorKind::NotFound,
+            ErrorKind::Unsupported,
+            ErrorKind::NotStarted,
+            ErrorKind::Faulted,
+            ErrorKind::Device,
+            ErrorKind::BufferTooSmall,
+            ErrorKind::PluginRefused,
+            ErrorKind::Config,
+            ErrorKind::Io,
+            ErrorKind::Panic,
+            ErrorKind::Timeout,
+        ];
+        let mut seen = std::collections::HashSet::new();
+        for k in kinds {
+            let s = k.status();
+            assert_ne!(s, abi::HAPTIX_STATUS_OK);
+            assert!(seen.insert(s), "duplicate status {s}");
+            assert_eq!(ErrorKind::from_status(s), Some(k));
+        }
+        assert_eq!(ErrorKind::from_status(abi::HAPTIX_STATUS_OK), None);
+        assert_eq!(ErrorKind::from_status(0xdead_beef), Some(ErrorKind::Device));
+    }
+
+    #[test]
+    fn messages_name_what_and_where() {
+        let e = Error::PluginRefused {
+            path: "/x/libfoo.so".into(),
+            reason: "no `haptix_entry` symbol".into(),
+        };
+        assert_eq!(e.to_string(), "plugin /x/libfoo.so: refused: no `haptix_entry` symbol");
+        assert_eq!(e.status(), abi::HAPTIX_STATUS_PLUGIN_REFUSED);
+    }
+}

@@ -1,0 +1,624 @@
+//! The plugin side of the ABI: [`export_plugin!`](crate::export_plugin) and the C functions it wires up.
+//!
+//! Every function here catches panics: a panic in a device call becomes `HAPTIX_STATUS_PANIC`, the
+//! device is latched faulted and put in its safe state (zero force, hold position), and every later
+//! `exchange` returns `HAPTIX_STATUS_FAULTED` without calling the device again.
+//!
+//! Items here are public only because the macro expands in the plugin's crate; they are not an API.
+
+use std::ffi::{c_char, c_void, CStr, CString};
+use std::fmt::Write as _;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::Path;
+use std::sync::Mutex;
+
+use crate::abi::{self, haptix_status, struct_size};
+use crate::device::{
+    CutaneousCommand, Device, DeviceStatus, MasterCommand, Roles, SlaveCommand,
+};
+use crate::error::Error;
+use crate::plugin::{ExportPlugin, Plugin};
+
+/// Exports a Rust [`ExportPlugin`](crate::plugin::ExportPlugin) as the `haptix_entry` symbol of the
+/// shared library being built (crate type `cdylib`).
+///
+/// ```ignore
+/// haptix::export_plugin!(my_crate::MyPlugin);
+/// ```
+///
+/// Use it once, in the crate that is built as the plugin file; a crate linked into a program as a
+/// built-in should not invoke it (two `haptix_entry` symbols cannot be linked together).
+#[macro_export]
+macro_rules! export_plugin {
+    ($plugin:ty) => {
+        const _: () = {
+            static CELL: $crate::plugin::export::PluginCell<$plugin> =
+                $crate::plugin::export::PluginCell::new();
+
+            struct Export;
+
+            impl $crate::plugin::export::Exported for Export {
+                type Plugin = $plugin;
+                fn cell() -> &'static $crate::plugin::export::PluginCell<$plugin> {
+                    &CELL
+                }
+            }
+
+            #[unsafe(no_mangle)]
+            pub static haptix_entry: $crate::abi::haptix_plugin_entry =
+                $crate::plugin::export::entry::<Export>();
+        };
+    };
+}
+
+/// Ties a plugin type to the static that holds its instance; implemented by the macro on a type of
+/// its own (so any plugin type, local or not, can be exported).
+pub trait Exported: 'static {
+    /// The exported plugin.
+    type Plugin: ExportPlugin;
+    /// The plugin's instance cell.
+    fn cell() -> &'static PluginCell<Self::Plugin>;
+}
+
+/// Holds a plugin instance between `init` and `deinit`, and the strings it handed out.
+#[derive(Debug)]
+pub struct PluginCell<P> {
+    state: Mutex<Option<PluginState<P>>>,
+}
+
+#[derive(Debug)]
+struct PluginState<P> {
+    plugin: P,
+    /// Strings of the last `enumerate`, kept alive until the next one or `deinit`.
+    descs: Vec<(CString, CString)>,
+}
+
+impl<P> PluginCell<P> {
+    /// An empty cell.
+    pub const fn new() -> Self {
+        PluginCell { state: Mutex::new(None) }
+    }
+}
+
+impl<P> Default for PluginCell<P> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The entry table for plugin `P`.
+pub const fn entry<P: Exported>() -> abi::haptix_plugin_entry {
+    abi::haptix_plugin_entry {
+        abi: abi::HAPTIX_ABI_VERSION,
+        struct_size: struct_size::<abi::haptix_plugin_entry>(),
+        name: P::Plugin::NAME.as_ptr(),
+        version: P::Plugin::VERSION.as_ptr(),
+        init: Some(init::<P>),
+        deinit: Some(deinit::<P>),
+        enumerate: Some(enumerate::<P>),
+        open: Some(open::<P>),
+        get_extension: Some(get_extension::<P>),
+    }
+}
+
+/// Reads an optional C string: NULL gives `Ok(None)`, bad UTF-8 an error.
+///
+/// # Safety
+/// `p` is NULL or points to a NUL-terminated string valid for the call.
+unsafe fn opt_str<'a>(p: *const c_char) -> Result<Option<&'a str>, haptix_status> {
+    if p.is_null() {
+        return Ok(None);
+    }
+    // SAFETY: non-NULL and NUL-terminated by the caller's contract.
+    let s = unsafe { CStr::from_ptr(p) };
+    s.to_str().map(Some).map_err(|_| abi::HAPTIX_STATUS_INVALID_UTF8)
+}
+
+unsafe extern "C" fn init<P: Exported>(plugin_dir: *const c_char) -> haptix_status {
+    let r = catch_unwind(|| {
+        // SAFETY: the host passes NULL or a NUL-terminated path.
+        let dir = match unsafe { opt_str(plugin_dir) } {
+            Ok(d) => d,
+            Err(s) => return s,
+        };
+        match P::Plugin::init(dir.map(Path::new)) {
+            Ok(plugin) => {
+                let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
+                *guard = Some(PluginState { plugin, descs: Vec::new() });
+                abi::HAPTIX_STATUS_OK
+            }
+            Err(e) => e.status(),
+        }
+    });
+    r.unwrap_or(abi::HAPTIX_STATUS_PANIC)
+}
+
+unsafe extern "C" fn deinit<P: Exported>() {
+    let _ = catch_unwind(|| {
+        let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
+        *guard = None;
+    });
+}
+
+unsafe extern "C" fn enumerate<P: Exported>(
+    out: *mut abi::haptix_device_desc,
+    capacity: usize,
+    out_len: *mut usize,
+) -> haptix_status {
+    if out_len.is_null() || (out.is_null() && capacity > 0) {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    }
+    let r = catch_unwind(AssertUnwindSafe(|| {
+        let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(state) = guard.as_mut() else {
+            return abi::HAPTIX_STATUS_NOT_STARTED;
+        };
+        let list = match state.plugin.enumerate() {
+            Ok(l) => l,
+            Err(e) => return e.status(),
+        };
+        let mut descs = Vec::with_capacity(list.len());
+        for d in &list {
+            let (Ok(id), Ok(name)) = (CString::new(d.id.as_str()), CString::new(d.name.as_str()))
+            else {
+                return abi::HAPTIX_STATUS_INVALID_ARGUMENT;
+            };
+            descs.push((id, name));
+        }
+        state.descs = descs;
+        // SAFETY: `out_len` is non-NULL (checked above) and points to a `size_t` of the caller.
+        unsafe { *out_len = list.len() };
+        for (i, (d, (id, name))) in list.iter().zip(&state.descs).enumerate().take(capacity) {
+            // SAFETY: `out` has room for `capacity` descriptions and `i < capacity`.
+            unsafe {
+                *out.add(i) = abi::haptix_device_desc {
+                    id: id.as_ptr(),
+                    name: name.as_ptr(),
+                    roles: d.roles.bits(),
+                };
+            }
+        }
+        if capacity < list.len() {
+            abi::HAPTIX_STATUS_BUFFER_TOO_SMALL
+        } else {
+            abi::HAPTIX_STATUS_OK
+        }
+    }));
+    r.unwrap_or(abi::HAPTIX_STATUS_PANIC)
+}
+
+unsafe extern "C" fn open<P: Exported>(
+    device_id: *const c_char,
+    config: *const c_char,
+    out: *mut *mut abi::haptix_device,
+) -> haptix_status {
+    if device_id.is_null() || out.is_null() {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    }
+    let r = catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: non-NULL, NUL-terminated by the ABI's contract.
+        let id = match unsafe { opt_str(device_id) } {
+            Ok(Some(id)) => id,
+            Ok(None) => return abi::HAPTIX_STATUS_NULL_POINTER,
+            Err(s) => return s,
+        };
+        // SAFETY: NULL or NUL-terminated by the ABI's contract.
+        let config = match unsafe { opt_str(config) } {
+            Ok(c) => c.unwrap_or(""),
+            Err(s) => return s,
+        };
+        let guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(state) = guard.as_ref() else {
+            return abi::HAPTIX_STATUS_NOT_STARTED;
+        };
+        match state.plugin.open(id, config) {
+            Ok(device) => {
+                let handle = ExportedDevice::into_handle(device);
+                // SAFETY: `out` is non-NULL (checked above).
+                unsafe { *out = handle };
+                abi::HAPTIX_STATUS_OK
+            }
+            Err(e) => e.status(),
+        }
+    }));
+    r.unwrap_or(abi::HAPTIX_STATUS_PANIC)
+}
+
+unsafe extern "C" fn get_extension<P: Exported>(id: *const c_char) -> *const c_void {
+    catch_unwind(|| {
+        // SAFETY: NULL or NUL-terminated by the ABI's contract.
+        match unsafe { opt_str(id) } {
+            Ok(Some(id)) => P::Plugin::extension(id).map_or(std::ptr::null(), |e| e.0),
+            _ => std::ptr::null(),
+        }
+    })
+    .unwrap_or(std::ptr::null())
+}
+
+// --- the device side ---------------------------------------------------------------------------------
+
+/// Capacity of the fixed last-error buffer: messages are truncated, never allocated on the servo path.
+const ERROR_CAPACITY: usize = 512;
+
+/// A Rust device behind the C device table. `#[repr(C)]` with the handle first, so the handle pointer
+/// is the pointer to the whole.
+#[repr(C)]
+struct ExportedDevice {
+    handle: abi::haptix_device,
+    vtable: abi::haptix_device_vtable,
+    device: Box<dyn Device>,
+    strings: [CString; 5],
+    /// Set by a panic: every later exchange returns FAULTED without calling the device.
+    panicked: bool,
+    error: [u8; ERROR_CAPACITY],
+    error_len: usize,
+}
+
+static MASTER_VTABLE: abi::haptix_master_vtable = abi::haptix_master_vtable {
+    struct_size: struct_size::<abi::haptix_master_vtable>(),
+    exchange: Some(master_exchange),
+};
+static SLAVE_VTABLE: abi::haptix_slave_vtable = abi::haptix_slave_vtable {
+    struct_size: struct_size::<abi::haptix_slave_vtable>(),
+    exchange: Some(slave_exchange),
+};
+static CUTANEOUS_VTABLE: abi::haptix_cutaneous_vtable = abi::haptix_cutaneous_vtable {
+    struct_size: struct_size::<abi::haptix_cutaneous_vtable>(),
+    exchange: Some(cutaneous_exchange),
+};
+
+/// A `fmt::Write` into a fixed buffer that truncates (on a UTF-8 boundary) instead of allocating.
+struct FixedWriter<'a> {
+    buf: &'a mut [u8],
+    len: usize,
+}
+
+impl std::fmt::Write for FixedWriter<'_> {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        let room = self.buf.len().saturating_sub(self.len);
+        let mut n = s.len().min(room);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        self.buf[self.len..self.len + n].copy_from_slice(&s.as_bytes()[..n]);
+        self.len += n;
+        Ok(())
+    }
+}
+
+impl ExportedDevice {
+    fn into_handle(device: Box<dyn Device>) -> *mut abi::haptix_device {
+        let info = device.info();
+        let roles = info.roles;
+        let c = |s: &str| CString::new(s.replace('\0', " ")).unwrap_or_default();
+        let strings = [c(&info.id), c(&info.name), c(&info.vendor), c(&info.model), c(&info.serial)];
+        let role = |r: Roles| roles.contains(r);
+        let vtable = abi::haptix_device_vtable {
+            struct_size: struct_size::<abi::haptix_device_vtable>(),
+            info: Some(device_info),
+            start: Some(device_start),
+            stop: Some(device_stop),
+            status: Some(device_status),
+            close: Some(device_close),
+            last_error: Some(device_last_error),
+            get_extension: Some(device_get_extension),
+            master: if role(Roles::MASTER) { &MASTER_VTABLE } else { std::ptr::null() },
+            slave: if role(Roles::SLAVE) { &SLAVE_VTABLE } else { std::ptr::null() },
+            cutaneous: if role(Roles::CUTANEOUS) { &CUTANEOUS_VTABLE } else { std::ptr::null() },
+        };
+        let boxed = Box::new(ExportedDevice {
+            handle: abi::haptix_device { vtable: std::ptr::null(), data: std::ptr::null_mut() },
+            vtable,
+            device,
+            strings,
+            panicked: false,
+            error: [0; ERROR_CAPACITY],
+            error_len: 0,
+        });
+        let raw = Box::into_raw(boxed);
+        // SAFETY: `raw` is a fresh, valid allocation; the vtable lives as long as the device.
+        unsafe {
+            (*raw).handle.vtable = &(*raw).vtable;
+            (*raw).handle.data = raw.cast();
+        }
+        raw.cast()
+    }
+
+    /// # Safety
+    /// `dev` is NULL or a handle made by [`ExportedDevice::into_handle`] and not yet closed.
+    unsafe fn from_handle<'a>(dev: *mut abi::haptix_device) -> Option<&'a mut ExportedDevice> {
+        // SAFETY: by the contract, a non-NULL `dev` is the first field of a live ExportedDevice.
+        unsafe { dev.cast::<ExportedDevice>().as_mut() }
+    }
+
+    fn set_error(&mut self, e: &dyn std::fmt::Display) {
+        let mut w = FixedWriter { buf: &mut self.error, len: 0 };
+        let _ = write!(w, "{e}");
+        self.error_len = w.len;
+    }
+
+    /// Fails with the error's status after recording its message.
+    fn fail(&mut self, e: &Error) -> haptix_status {
+        self.set_error(e);
+        e.status()
+    }
+
+    /// Puts every role in its safe state, ignoring errors and catching panics.
+    fn safe_state(&mut self) {
+        let dev = &mut self.device;
+        let _ = catch_unwind(AssertUnwindSafe(|| {
+            if let Some(m) = dev.as_master() {
+                let _ = m.exchange(Some(&MasterCommand::SAFE));
+            }
+            if let Some(s) = dev.as_slave() {
+                let _ = s.exchange(Some(&SlaveCommand::SAFE));
+            }
+            if let Some(c) = dev.as_cutaneous() {
+                let _ = c.exchange(Some(&CutaneousCommand::SAFE));
+            }
+        }));
+    }
+
+    /// Latches the device faulted after a panic and stops it.
+    fn latch_panic(&mut self, during: &str) -> haptix_status {
+        self.panicked = true;
+        let device_id = self.strings[0].to_str().unwrap_or("?");
+        let msg = format!("device {device_id} panicked in {during}; latched faulted, output zeroed");
+        self.set_error(&msg);
+        self.safe_state();
+        let dev = &mut self.device;
+        let _ = catch_unwind(AssertUnwindSafe(|| dev.stop()));
+        abi::HAPTIX_STATUS_PANIC
+    }
+
+    /// Runs one role exchange with the shared rules: fault latch, NaN rejection, panic catching.
+    fn exchange<C, S>(
+        &mut self,
+        command: Option<C>,
+        validate: fn(&C) -> crate::Result<()>,
+        call: impl FnOnce(&mut dyn Device, Option<&C>) -> Option<crate::Result<S>>,
+        out: impl FnOnce(S),
+    ) -> haptix_status {
+        if self.panicked {
+            return abi::HAPTIX_STATUS_FAULTED;
+        }
+        if let Some(c) = &command {
+            if let Err(e) = validate(c) {
+                self.safe_state();
+                return self.fail(&e);
+            }
+        }
+        let dev = &mut *self.device;
+        match catch_unwind(AssertUnwindSafe(|| call(dev, command.as_ref()))) {
+            Ok(Some(Ok(state))) => {
+                out(state);
+                abi::HAPTIX_STATUS_OK
+            }
+            Ok(Some(Err(e))) => self.fail(&e),
+            Ok(None) => abi::HAPTIX_STATUS_UNSUPPORTED,
+            Err(_) => self.latch_panic("exchange"),
+        }
+    }
+}
+
+unsafe extern "C" fn master_exchange(
+    dev: *mut abi::haptix_device,
+    command: *const abi::haptix_master_command,
+    out: *mut abi::haptix_master_state,
+) -> haptix_status {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    if out.is_null() {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    }
+    // SAFETY: NULL or a valid command for the call.
+    let command = unsafe { command.as_ref() }.map(|c| MasterCommand::from(*c));
+    d.exchange(
+        command,
+        MasterCommand::validate,
+        |dev, c| dev.as_master().map(|m| m.exchange(c)),
+        // SAFETY: `out` is non-NULL and points to the caller's state struct.
+        |s| unsafe { *out = s.into() },
+    )
+}
+
+unsafe extern "C" fn slave_exchange(
+    dev: *mut abi::haptix_device,
+    command: *const abi::haptix_slave_command,
+    out: *mut abi::haptix_slave_state,
+) -> haptix_status {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    if out.is_null() {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    }
+    // SAFETY: NULL or a valid command for the call.
+    let command = match unsafe { command.as_ref() }.map(|c| SlaveCommand::try_from(*c)) {
+        None => None,
+        Some(Ok(c)) => Some(c),
+        Some(Err(e)) => return d.fail(&e),
+    };
+    d.exchange(
+        command,
+        SlaveCommand::validate,
+        |dev, c| dev.as_slave().map(|s| s.exchange(c)),
+        // SAFETY: `out` is non-NULL and points to the caller's state struct.
+        |s| unsafe { *out = s.into() },
+    )
+}
+
+unsafe extern "C" fn cutaneous_exchange(
+    dev: *mut abi::haptix_device,
+    command: *const abi::haptix_cutaneous_command,
+    out: *mut abi::haptix_cutaneous_state,
+) -> haptix_status {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    if out.is_null() {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    }
+    // SAFETY: NULL or a valid command for the call.
+    let command = unsafe { command.as_ref() }.map(|c| CutaneousCommand::from(*c));
+    d.exchange(
+        command,
+        CutaneousCommand::validate,
+        |dev, c| dev.as_cutaneous().map(|m| m.exchange(c)),
+        // SAFETY: `out` is non-NULL and points to the caller's state struct.
+        |s| unsafe { *out = s.into() },
+    )
+}
+
+unsafe extern "C" fn device_info(
+    dev: *mut abi::haptix_device,
+    out: *mut abi::haptix_device_info,
+) -> haptix_status {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    // SAFETY: NULL or the caller's info struct.
+    let Some(out) = (unsafe { out.as_mut() }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    if out.struct_size < struct_size::<abi::haptix_device_info>() {
+        return abi::HAPTIX_STATUS_INVALID_ARGUMENT;
+    }
+    let r = catch_unwind(AssertUnwindSafe(|| {
+        let info = d.device.info();
+        *out = abi::haptix_device_info {
+            struct_size: struct_size::<abi::haptix_device_info>(),
+            roles: info.roles.bits(),
+            capabilities: info.capabilities.bits(),
+            dof: info.dof,
+            id: d.strings[0].as_ptr(),
+            name: d.strings[1].as_ptr(),
+            vendor: d.strings[2].as_ptr(),
+            model: d.strings[3].as_ptr(),
+            serial: d.strings[4].as_ptr(),
+            limits: info.limits.into(),
+        };
+    }));
+    match r {
+        Ok(()) => abi::HAPTIX_STATUS_OK,
+        Err(_) => d.latch_panic("info"),
+    }
+}
+
+unsafe extern "C" fn device_start(dev: *mut abi::haptix_device, servo_rate_hz: f64) -> haptix_status {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    if d.panicked {
+        return abi::HAPTIX_STATUS_FAULTED;
+    }
+    let dev = &mut d.device;
+    match catch_unwind(AssertUnwindSafe(|| dev.start(servo_rate_hz))) {
+        Ok(Ok(())) => abi::HAPTIX_STATUS_OK,
+        Ok(Err(e)) => d.fail(&e),
+        Err(_) => d.latch_panic("start"),
+    }
+}
+
+unsafe extern "C" fn device_stop(dev: *mut abi::haptix_device) -> haptix_status {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    let dev = &mut d.device;
+    match catch_unwind(AssertUnwindSafe(|| dev.stop())) {
+        Ok(Ok(())) => abi::HAPTIX_STATUS_OK,
+        Ok(Err(e)) => d.fail(&e),
+        Err(_) => d.latch_panic("stop"),
+    }
+}
+
+unsafe extern "C" fn device_status(dev: *mut abi::haptix_device) -> u32 {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_DEVICE_FAULTED;
+    };
+    if d.panicked {
+        return abi::HAPTIX_DEVICE_FAULTED;
+    }
+    match catch_unwind(AssertUnwindSafe(|| d.device.status())) {
+        Ok(DeviceStatus::Idle) => abi::HAPTIX_DEVICE_IDLE,
+        Ok(DeviceStatus::Running) => abi::HAPTIX_DEVICE_RUNNING,
+        Ok(DeviceStatus::Faulted) | Err(_) => abi::HAPTIX_DEVICE_FAULTED,
+    }
+}
+
+unsafe extern "C" fn device_close(dev: *mut abi::haptix_device) {
+    if dev.is_null() {
+        return;
+    }
+    // SAFETY: a handle this plugin made, closed once: ownership returns to the Box.
+    let mut boxed = unsafe { Box::from_raw(dev.cast::<ExportedDevice>()) };
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        if !boxed.panicked {
+            boxed.safe_state();
+            let _ = boxed.device.stop();
+        }
+        drop(boxed);
+    }));
+}
+
+unsafe extern "C" fn device_last_error(
+    dev: *mut abi::haptix_device,
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> haptix_status {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    };
+    copy_message(&d.error[..d.error_len], buf, len, out_len)
+}
+
+/// Copies `msg` into a C buffer with the `(buf, len, out_len)` convention: truncated to `len - 1`
+/// bytes plus a NUL; `out_len` gets the full length. `buf` may be NULL when `len` is 0.
+pub(crate) fn copy_message(
+    msg: &[u8],
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> haptix_status {
+    if out_len.is_null() || (buf.is_null() && len > 0) {
+        return abi::HAPTIX_STATUS_NULL_POINTER;
+    }
+    // SAFETY: `out_len` is non-NULL.
+    unsafe { *out_len = msg.len() };
+    if len == 0 {
+        return if msg.is_empty() { abi::HAPTIX_STATUS_OK } else { abi::HAPTIX_STATUS_BUFFER_TOO_SMALL };
+    }
+    let n = msg.len().min(len - 1);
+    // SAFETY: `buf` has room for `len` bytes and `n < len`.
+    unsafe {
+        std::ptr::copy_nonoverlapping(msg.as_ptr(), buf.cast::<u8>(), n);
+        *buf.add(n) = 0;
+    }
+    if n < msg.len() { abi::HAPTIX_STATUS_BUFFER_TOO_SMALL } else { abi::HAPTIX_STATUS_OK }
+}
+
+unsafe extern "C" fn device_get_extension(
+    dev: *mut abi::haptix_device,
+    id: *const c_char,
+) -> *const c_void {
+    // SAFETY: the host passes a handle this plugin made.
+    let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
+        return std::ptr::null();
+    };
+    // SAFETY: NULL or NUL-terminated.
+    let Ok(Some(id)) = (unsafe { opt_str(id) }) else {
+        return std::ptr::null();
+    };
+    catch_unwind(AssertUnwindSafe(|| d.device.extension(id).map_or(std::ptr::null(), |e| e.0)))
+        .unwrap_or(std::ptr::null())
+}

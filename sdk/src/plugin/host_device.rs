@@ -1,0 +1,403 @@
+//! The host's safe wrapper of a device behind a plugin's C tables.
+
+use std::ffi::{CStr, c_char};
+use std::sync::Arc;
+
+use crate::abi::{self, struct_size};
+use crate::device::{
+    Capabilities, Cutaneous, CutaneousCommand, CutaneousState, Device, DeviceInfo, DeviceStatus,
+    Extension, Master, MasterCommand, MasterState, Roles, Slave, SlaveCommand, SlaveState,
+};
+use crate::error::{Error, ErrorKind, Result};
+use crate::plugin::loader::Library;
+
+type MasterExchange = unsafe extern "C" fn(
+    *mut abi::haptix_device,
+    *const abi::haptix_master_command,
+    *mut abi::haptix_master_state,
+) -> abi::haptix_status;
+type SlaveExchange = unsafe extern "C" fn(
+    *mut abi::haptix_device,
+    *const abi::haptix_slave_command,
+    *mut abi::haptix_slave_state,
+) -> abi::haptix_status;
+type CutaneousExchange = unsafe extern "C" fn(
+    *mut abi::haptix_device,
+    *const abi::haptix_cutaneous_command,
+    *mut abi::haptix_cutaneous_state,
+) -> abi::haptix_status;
+
+/// The checked functions of a device table (required ones non-NULL by construction).
+#[derive(Debug, Clone, Copy)]
+struct Table {
+    start: unsafe extern "C" fn(*mut abi::haptix_device, f64) -> abi::haptix_status,
+    stop: unsafe extern "C" fn(*mut abi::haptix_device) -> abi::haptix_status,
+    status: unsafe extern "C" fn(*mut abi::haptix_device) -> u32,
+    close: unsafe extern "C" fn(*mut abi::haptix_device),
+    last_error: Option<
+        unsafe extern "C" fn(*mut abi::haptix_device, *mut c_char, usize, *mut usize) -> abi::haptix_status,
+    >,
+    get_extension: Option<unsafe extern "C" fn(*mut abi::haptix_device, *const c_char) -> *const std::ffi::c_void>,
+    master: Option<MasterExchange>,
+    slave: Option<SlaveExchange>,
+    cutaneous: Option<CutaneousExchange>,
+}
+
+/// A device opened through a plugin's C ABI, driven through the same traits as a built-in device.
+///
+/// It checks the plugin's tables before the first call, rejects NaN and infinite commands before they
+/// cross (and sends the safe command instead), latches faulted when the plugin reports a panic or a
+/// fault, and stops and closes the device when dropped. It keeps the plugin loaded while it lives.
+#[derive(Debug)]
+pub struct PluginDevice {
+    handle: *mut abi::haptix_device,
+    table: Table,
+    info: DeviceInfo,
+    latched: Option<String>,
+    started: bool,
+    // Last field: the library outlives every call above.
+    lib: Arc<Library>,
+}
+
+// SAFETY: by the ABI, a device may be driven from any one thread at a time ([main] calls and [servo]
+// calls are never concurrent because `&mut self` serialises them).
+unsafe impl Send for PluginDevice {}
+
+/// Reads a plugin-owned C string into an owned String; NULL reads as empty.
+///
+/// # Safety
+/// `p` is NULL or NUL-terminated and valid for the call.
+unsafe fn owned(p: *const c_char) -> String {
+    if p.is_null() {
+        return String::new();
+    }
+    // SAFETY: by the contract.
+    unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
+}
+
+impl PluginDevice {
+    /// Wraps a handle returned by a plugin's `open`, checking its tables first. On a failed check the
+    /// device is closed (when its table allows) and an error names the plugin file and the reason.
+    ///
+    /// # Safety
+    /// `handle` is a live device handle from the `open` of the plugin in `lib`, owned by the caller.
+    pub(crate) unsafe fn from_raw(
+        handle: *mut abi::haptix_device,
+        lib: Arc<Library>,
+        device_id: &str,
+    ) -> Result<PluginDevice> {
+        let refuse = |reason: String| Error::PluginRefused {
+            path: lib.path.clone(),
+            reason: format!("device `{device_id}`: {reason}"),
+        };
+        // SAFETY: `handle` is live by the contract.
+        let vt_ptr = unsafe { (*handle).vtable };
+        if vt_ptr.is_null() {
+            return Err(refuse("device vtable is NULL".into()));
+        }
+        // SAFETY: non-NULL; `struct_size` is the first field of every version.
+        let size = unsafe { (*vt_ptr).struct_size };
+        let need = struct_size::<abi::haptix_device_vtable>();
+        if size < need {
+            return Err(refuse(format!("device vtable struct_size is {size}, needs at least {need}")));
+        }
+        // SAFETY: at least as large as our table (checked).
+        let vt = unsafe { *vt_ptr };
+        let Some(close) = vt.close else {
+            return Err(refuse("required function `close` is NULL".into()));
+        };
+        let fail = |reason: String| {
+            // SAFETY: `close` is the plugin's; the handle is live and closed exactly once here.
+            unsafe { close(handle) };
+            Err(refuse(reason))
+        };
+        let (Some(info_fn), Some(start), Some(stop), Some(status)) = (vt.info, vt.start, vt.stop, vt.status)
+        else {
+            let missing = [("info", vt.info.is_none()), ("start", vt.start.is_none()), ("stop", vt.stop.is_none()), ("status", vt.status.is_none())]
+                .iter()
+                .filter(|(_, m)| *m)
+                .map(|(n, _)| *n)
+                .collect::<Vec<_>>()
+                .join(", ");
+            return fail(format!("required device function(s) NULL: {missing}"));
+        };
+        macro_rules! role {
+            ($ptr:expr, $ty:ty, $name:literal) => {{
+                let p: *const $ty = $ptr;
+                if p.is_null() {
+                    None
+                } else {
+                    // SAFETY: non-NULL role table of the plugin; `struct_size` first.
+                    let size = unsafe { (*p).struct_size };
+                    if size < struct_size::<$ty>() {
+                        return fail(format!("{} table struct_size {size} is too small", $name));
+                    }
+                    // SAFETY: large enough (checked).
+                    match unsafe { (*p).exchange } {
+                        Some(f) => Some(f),
+                        None => return fail(format!("{} table has a NULL exchange", $name)),
+                    }
+                }
+            }};
+        }
+        let master = role!(vt.master, abi::haptix_master_vtable, "master");
+        let slave = role!(vt.slave, abi::haptix_slave_vtable, "slave");
+        let cutaneous = role!(vt.cutaneous, abi::haptix_cutaneous_vtable, "cutaneous");
+
+        let mut raw = abi::haptix_device_info {
+            struct_size: struct_size::<abi::haptix_device_info>(),
+            roles: 0,
+            capabilities: 0,
+            dof: 0,
+            id: std::ptr::null(),
+            name: std::ptr::null(),
+            vendor: std::ptr::null(),
+            model: std::ptr::null(),
+            serial: std::ptr::null(),
+            limits: abi::haptix_limits::default(),
+        };
+        // SAFETY: the plugin's `info`, a live handle, a valid out struct.
+        let s = unsafe { info_fn(handle, &mut raw) };
+        if s != abi::HAPTIX_STATUS_OK {
+            return fail(format!("info failed (status {s})"));
+        }
+        let roles = Roles::from_bits_truncate(raw.roles);
+        let tables = [(Roles::MASTER, master.is_some()), (Roles::SLAVE, slave.is_some()), (Roles::CUTANEOUS, cutaneous.is_some())];
+        for (role, has_table) in tables {
+            if roles.contains(role) != has_table {
+                return fail(format!(
+                    "roles {:?} disagree with the role tables present (master {}, slave {}, cutaneous {})",
+                    roles.names(), master.is_some(), slave.is_some(), cutaneous.is_some()
+                ));
+            }
+        }
+        // SAFETY: plugin-owned strings, valid until close.
+        let info = unsafe {
+            DeviceInfo {
+                id: owned(raw.id),
+                name: owned(raw.name),
+                vendor: owned(raw.vendor),
+                model: owned(raw.model),
+                serial: owned(raw.serial),
+                roles,
+                capabilities: Capabilities::from_bits_retain(raw.capabilities),
+                dof: raw.dof,
+                limits: raw.limits.into(),
+            }
+        };
+        if let Err(e) = info.limits.validate() {
+            return fail(format!("reports invalid limits: {e}"));
+        }
+        Ok(PluginDevice {
+            handle,
+            table: Table {
+                start,
+                stop,
+                status,
+                close,
+                last_error: vt.last_error,
+                get_extension: vt.get_extension,
+                master,
+                slave,
+                cutaneous,
+            },
+            info,
+            latched: None,
+            started: false,
+            lib,
+        })
+    }
+
+    /// The plugin file this device came from.
+    pub fn plugin_path(&self) -> &std::path::Path {
+        &self.lib.path
+    }
+
+    /// The plugin's last error message for this device (empty when it has none).
+    pub fn last_error(&self) -> String {
+        let Some(f) = self.table.last_error else {
+            return String::new();
+        };
+        let mut buf = [0u8; 512];
+        let mut len = 0usize;
+        // SAFETY: a live handle and a buffer of the stated size.
+        let s = unsafe { f(self.handle, buf.as_mut_ptr().cast(), buf.len(), &mut len) };
+        if s != abi::HAPTIX_STATUS_OK && s != abi::HAPTIX_STATUS_BUFFER_TOO_SMALL {
+            return String::new();
+        }
+        let n = len.min(buf.len() - 1);
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    }
+
+    /// Turns a status into a result, latching the device faulted on PANIC and FAULTED.
+    fn check(&mut self, what: &str, status: abi::haptix_status) -> Result<()> {
+        let Some(kind) = ErrorKind::from_status(status) else {
+            return Ok(());
+        };
+        let detail = self.last_error();
+        let message = if detail.is_empty() { kind.describe().to_owned() } else { detail };
+        let id = self.info.id.clone();
+        match kind {
+            ErrorKind::Panic => {
+                self.latched = Some(message.clone());
+                Err(Error::Panic(format!("plugin {} device {id} during {what}: {message}", self.lib.path.display())))
+            }
+            ErrorKind::Faulted => {
+                self.latched = Some(message.clone());
+                Err(Error::Faulted { device: id, reason: message })
+            }
+            ErrorKind::NotStarted => Err(Error::NotStarted(id)),
+            _ => Err(Error::Status { kind, message: format!("device {id}: {what}: {message}") }),
+        }
+    }
+
+    fn latched_error(&self) -> Option<Error> {
+        self.latched.as_ref().map(|reason| Error::Faulted { device: self.info.id.clone(), reason: reason.clone() })
+    }
+
+    /// Sends every role's safe command, ignoring the result.
+    fn send_safe(&mut self) {
+        if let Some(f) = self.table.master {
+            let c = abi::haptix_master_command::from(MasterCommand::SAFE);
+            let mut out = abi::haptix_master_state::default();
+            // SAFETY: the plugin's exchange, a live handle, valid in/out structs.
+            unsafe { f(self.handle, &c, &mut out) };
+        }
+        if let Some(f) = self.table.slave {
+            let c = abi::haptix_slave_command::from(SlaveCommand::SAFE);
+            let mut out = abi::haptix_slave_state::default();
+            // SAFETY: as above.
+            unsafe { f(self.handle, &c, &mut out) };
+        }
+        if let Some(f) = self.table.cutaneous {
+            let c = abi::haptix_cutaneous_command::from(CutaneousCommand::SAFE);
+            let mut out = abi::haptix_cutaneous_state::default();
+            // SAFETY: as above.
+            unsafe { f(self.handle, &c, &mut out) };
+        }
+    }
+
+    /// The shared path of every role's exchange: latch, NaN rejection, one crossing, status check.
+    fn exchange_with<C: Copy, A, S: Default>(
+        &mut self,
+        f: Option<unsafe extern "C" fn(*mut abi::haptix_device, *const A, *mut S) -> abi::haptix_status>,
+        role: &str,
+        command: Option<&C>,
+        validate: fn(&C) -> Result<()>,
+        to_abi: fn(C) -> A,
+    ) -> Result<S> {
+        let Some(f) = f else {
+            return Err(Error::Unsupported(format!("device {} has no {role} role", self.info.id)));
+        };
+        if let Some(e) = self.latched_error() {
+            return Err(e);
+        }
+        let abi_command;
+        let ptr = match command {
+            Some(c) => {
+                if let Err(e) = validate(c) {
+                    self.send_safe();
+                    return Err(e);
+                }
+                abi_command = to_abi(*c);
+                &abi_command as *const A
+            }
+            None => std::ptr::null(),
+        };
+        let mut out = S::default();
+        // SAFETY: the plugin's checked exchange, a live handle, a NULL or valid command, a valid out.
+        let status = unsafe { f(self.handle, ptr, &mut out) };
+        self.check(role, status)?;
+        Ok(out)
+    }
+}
+
+impl Device for PluginDevice {
+    fn info(&self) -> &DeviceInfo {
+        &self.info
+    }
+
+    fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
+        if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
+            return Err(Error::invalid(format!("servo rate must be finite and > 0 Hz, got {servo_rate_hz}")));
+        }
+        // SAFETY: the plugin's checked start, a live handle.
+        let s = unsafe { (self.table.start)(self.handle, servo_rate_hz) };
+        self.check("start", s)?;
+        self.latched = None;
+        self.started = true;
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<()> {
+        // SAFETY: the plugin's checked stop, a live handle.
+        let s = unsafe { (self.table.stop)(self.handle) };
+        self.started = false;
+        self.check("stop", s)
+    }
+
+    fn status(&self) -> DeviceStatus {
+        if self.latched.is_some() {
+            return DeviceStatus::Faulted;
+        }
+        // SAFETY: the plugin's checked status, a live handle.
+        match unsafe { (self.table.status)(self.handle) } {
+            abi::HAPTIX_DEVICE_IDLE => DeviceStatus::Idle,
+            abi::HAPTIX_DEVICE_RUNNING => DeviceStatus::Running,
+            _ => DeviceStatus::Faulted,
+        }
+    }
+
+    fn as_master(&mut self) -> Option<&mut dyn Master> {
+        self.table.master.is_some().then_some(self)
+    }
+
+    fn as_slave(&mut self) -> Option<&mut dyn Slave> {
+        self.table.slave.is_some().then_some(self)
+    }
+
+    fn as_cutaneous(&mut self) -> Option<&mut dyn Cutaneous> {
+        self.table.cutaneous.is_some().then_some(self)
+    }
+
+    fn extension(&self, id: &str) -> Option<Extension> {
+        let f = self.table.get_extension?;
+        let id = std::ffi::CString::new(id).ok()?;
+        // SAFETY: the plugin's function, a live handle, a valid C string.
+        let p = unsafe { f(self.handle, id.as_ptr()) };
+        (!p.is_null()).then_some(Extension(p))
+    }
+}
+
+impl Master for PluginDevice {
+    fn exchange(&mut self, command: Option<&MasterCommand>) -> Result<MasterState> {
+        let f = self.table.master;
+        self.exchange_with(f, "master", command, MasterCommand::validate, Into::into).map(Into::into)
+    }
+}
+
+impl Slave for PluginDevice {
+    fn exchange(&mut self, command: Option<&SlaveCommand>) -> Result<SlaveState> {
+        let f = self.table.slave;
+        self.exchange_with(f, "slave", command, SlaveCommand::validate, Into::into).map(Into::into)
+    }
+}
+
+impl Cutaneous for PluginDevice {
+    fn exchange(&mut self, command: Option<&CutaneousCommand>) -> Result<CutaneousState> {
+        let f = self.table.cutaneous;
+        self.exchange_with(f, "cutaneous", command, CutaneousCommand::validate, Into::into).map(Into::into)
+    }
+}
+
+impl Drop for PluginDevice {
+    fn drop(&mut self) {
+        if self.started && self.latched.is_none() {
+            self.send_safe();
+            // SAFETY: the plugin's checked stop, a live handle.
+            unsafe { (self.table.stop)(self.handle) };
+        }
+        // SAFETY: the plugin's checked close, a live handle, closed exactly once.
+        unsafe { (self.table.close)(self.handle) };
+    }
+}

@@ -1,0 +1,234 @@
+//! Loading a plugin file: every check of the ABI before any call, and a clear refusal otherwise.
+
+use std::ffi::{CStr, CString, c_char};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crate::abi::{self, struct_size};
+use crate::device::{Device, Roles};
+use crate::error::{Error, ErrorKind, Result};
+use crate::plugin::{DeviceDescriptor, Plugin, PluginDevice};
+
+/// The loaded library and its checked entry. Dropped only when the last device of the plugin is
+/// closed (devices hold an `Arc`), so no plugin code runs after its library is unloaded.
+#[derive(Debug)]
+pub(crate) struct Library {
+    pub(crate) path: PathBuf,
+    pub(crate) entry: abi::haptix_plugin_entry,
+    name: String,
+    version: String,
+    // Last field: dropped after `deinit` has run in `Drop`.
+    _lib: libloading::Library,
+}
+
+impl Drop for Library {
+    fn drop(&mut self) {
+        if let Some(deinit) = self.entry.deinit {
+            // SAFETY: checked at load; every device of the plugin is closed (they hold this Arc).
+            unsafe { deinit() };
+        }
+    }
+}
+
+/// A plugin loaded from a shared-library file.
+#[derive(Debug, Clone)]
+pub struct LoadedPlugin {
+    lib: Arc<Library>,
+}
+
+fn refuse(path: &Path, reason: impl Into<String>) -> Error {
+    Error::PluginRefused { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// Reads a plugin-owned string field; NULL or bad UTF-8 is a refusal.
+///
+/// # Safety
+/// `p` is NULL or a NUL-terminated string valid for the call.
+unsafe fn plugin_str(path: &Path, field: &str, p: *const c_char) -> Result<String> {
+    if p.is_null() {
+        return Err(refuse(path, format!("`haptix_entry.{field}` is NULL")));
+    }
+    // SAFETY: non-NULL and NUL-terminated by the ABI's contract.
+    let s = unsafe { CStr::from_ptr(p) };
+    s.to_str()
+        .map(str::to_owned)
+        .map_err(|_| refuse(path, format!("`haptix_entry.{field}` is not valid UTF-8")))
+}
+
+impl LoadedPlugin {
+    /// Loads the plugin file at `path`, checks its ABI and calls its `init`.
+    ///
+    /// Refusals (all [`ErrorKind::PluginRefused`], each naming the file): not a shared library; no
+    /// `haptix_entry` symbol; ABI major differs from the host's; ABI minor newer than the host's;
+    /// `struct_size` too small; a required function pointer NULL; `init` failed.
+    pub fn load(path: impl AsRef<Path>) -> Result<LoadedPlugin> {
+        let path = path.as_ref();
+        if !path.is_file() {
+            return Err(refuse(path, "no such file"));
+        }
+        // SAFETY: loading a library runs its initialisers; a plugin file is trusted code by
+        // definition (it is on the plugin path the user chose).
+        let lib = unsafe { libloading::Library::new(path) }
+            .map_err(|e| refuse(path, format!("not a loadable shared library: {e}")))?;
+        // SAFETY: the symbol's type is `haptix_plugin_entry` by the ABI; we only read it after the
+        // checks below, starting with the fields every version has (abi, struct_size).
+        let sym = unsafe { lib.get::<*const abi::haptix_plugin_entry>(b"haptix_entry\0") }
+            .map_err(|_| refuse(path, "no `haptix_entry` symbol: not a haptix plugin"))?;
+        let ptr: *const abi::haptix_plugin_entry = *sym;
+        if ptr.is_null() {
+            return Err(refuse(path, "`haptix_entry` is NULL"));
+        }
+        // SAFETY: `ptr` points to the plugin's static entry; the first two fields (abi, struct_size)
+        // are the same in every ABI version.
+        let (version, size) = unsafe { ((*ptr).abi, (*ptr).struct_size) };
+        let host = abi::HAPTIX_ABI_VERSION;
+        if version.major != host.major {
+            return Err(refuse(
+                path,
+                format!(
+                    "ABI version {}.{} is incompatible with the host's {}.{} (major differs)",
+                    version.major, version.minor, host.major, host.minor
+                ),
+            ));
+        }
+        if version.minor > host.minor {
+            return Err(refuse(
+                path,
+                format!(
+                    "ABI version {}.{} is newer than the host's {}.{}; update the host",
+                    version.major, version.minor, host.major, host.minor
+                ),
+            ));
+        }
+        let need = struct_size::<abi::haptix_plugin_entry>();
+        if size < need {
+            return Err(refuse(
+                path,
+                format!("`haptix_entry.struct_size` is {size}, ABI {}.{} needs at least {need}", host.major, host.minor),
+            ));
+        }
+        // SAFETY: the struct is at least as large as ours (checked), so every field can be read.
+        let entry = unsafe { *ptr };
+        let required = [
+            ("init", entry.init.is_some()),
+            ("deinit", entry.deinit.is_some()),
+            ("enumerate", entry.enumerate.is_some()),
+            ("open", entry.open.is_some()),
+        ];
+        if let Some((name, _)) = required.iter().find(|(_, present)| !present) {
+            return Err(refuse(path, format!("required function `haptix_entry.{name}` is NULL")));
+        }
+        // SAFETY: static strings of the plugin, by the ABI.
+        let name = unsafe { plugin_str(path, "name", entry.name) }?;
+        // SAFETY: as above.
+        let version_str = unsafe { plugin_str(path, "version", entry.version) }?;
+        let dir = path.parent().map(|d| d.to_string_lossy().into_owned()).unwrap_or_default();
+        let dir = CString::new(dir).map_err(|_| refuse(path, "plugin folder contains NUL"))?;
+        let init = entry.init.ok_or_else(|| refuse(path, "init is NULL"))?;
+        // SAFETY: `init` checked non-NULL; `dir` is a valid C string for the call.
+        let status = unsafe { init(dir.as_ptr()) };
+        if let Some(kind) = ErrorKind::from_status(status) {
+            return Err(refuse(path, format!("`init` failed: {} (status {status})", kind.describe())));
+        }
+        Ok(LoadedPlugin {
+            lib: Arc::new(Library { path: path.to_path_buf(), entry, name, version: version_str, _lib: lib }),
+        })
+    }
+
+    /// The file it was loaded from.
+    pub fn path(&self) -> &Path {
+        &self.lib.path
+    }
+
+    /// The ABI version the plugin was built against.
+    pub fn abi_version(&self) -> (u32, u32) {
+        (self.lib.entry.abi.major, self.lib.entry.abi.minor)
+    }
+
+    /// A plugin extension table by id, or `None`.
+    pub fn extension(&self, id: &str) -> Option<crate::device::Extension> {
+        let f = self.lib.entry.get_extension?;
+        let id = CString::new(id).ok()?;
+        // SAFETY: `f` is the plugin's function; `id` is a valid C string for the call.
+        let p = unsafe { f(id.as_ptr()) };
+        (!p.is_null()).then_some(crate::device::Extension(p))
+    }
+}
+
+impl Plugin for LoadedPlugin {
+    fn name(&self) -> &str {
+        &self.lib.name
+    }
+
+    fn version(&self) -> &str {
+        &self.lib.version
+    }
+
+    fn enumerate(&self) -> Result<Vec<DeviceDescriptor>> {
+        let enumerate = self.lib.entry.enumerate.ok_or_else(|| Error::Unsupported("enumerate".into()))?;
+        let mut count = 0usize;
+        // SAFETY: capacity 0 with a NULL buffer asks for the count only.
+        let status = unsafe { enumerate(std::ptr::null_mut(), 0, &mut count) };
+        if status != abi::HAPTIX_STATUS_OK && status != abi::HAPTIX_STATUS_BUFFER_TOO_SMALL {
+            return Err(self.status_error("enumerate", status));
+        }
+        // The list may grow between the two calls; retry a few times with the new count.
+        for _ in 0..4 {
+            let mut descs = vec![
+                abi::haptix_device_desc { id: std::ptr::null(), name: std::ptr::null(), roles: 0 };
+                count
+            ];
+            let mut len = 0usize;
+            // SAFETY: `descs` has room for `count` descriptions.
+            let status = unsafe { enumerate(descs.as_mut_ptr(), count, &mut len) };
+            if status == abi::HAPTIX_STATUS_BUFFER_TOO_SMALL {
+                count = len;
+                continue;
+            }
+            if status != abi::HAPTIX_STATUS_OK {
+                return Err(self.status_error("enumerate", status));
+            }
+            let mut out = Vec::with_capacity(len.min(count));
+            for d in &descs[..len.min(count)] {
+                // SAFETY: plugin-owned strings valid until the next enumerate.
+                let id = unsafe { plugin_str(&self.lib.path, "enumerate id", d.id) }?;
+                // SAFETY: as above.
+                let name = unsafe { plugin_str(&self.lib.path, "enumerate name", d.name) }?;
+                out.push(DeviceDescriptor { id, name, roles: Roles::from_bits_truncate(d.roles) });
+            }
+            return Ok(out);
+        }
+        Err(self.status_error("enumerate", abi::HAPTIX_STATUS_BUFFER_TOO_SMALL))
+    }
+
+    fn open(&self, device_id: &str, config: &str) -> Result<Box<dyn Device>> {
+        let open = self.lib.entry.open.ok_or_else(|| Error::Unsupported("open".into()))?;
+        let id = CString::new(device_id).map_err(|_| Error::invalid("device id contains NUL"))?;
+        let cfg = CString::new(config).map_err(|_| Error::invalid("config contains NUL"))?;
+        let mut handle: *mut abi::haptix_device = std::ptr::null_mut();
+        // SAFETY: valid C strings and a valid out pointer for the call.
+        let status = unsafe { open(id.as_ptr(), cfg.as_ptr(), &mut handle) };
+        if status != abi::HAPTIX_STATUS_OK {
+            return Err(self.status_error(&format!("open `{device_id}`"), status));
+        }
+        if handle.is_null() {
+            return Err(Error::Device {
+                device: device_id.to_owned(),
+                message: format!("plugin {} returned OK from open but no device", self.lib.path.display()),
+            });
+        }
+        // SAFETY: a fresh handle from the plugin's `open`, owned by the wrapper from now on.
+        let dev = unsafe { PluginDevice::from_raw(handle, self.lib.clone(), device_id) }?;
+        Ok(Box::new(dev))
+    }
+}
+
+impl LoadedPlugin {
+    fn status_error(&self, what: &str, status: abi::haptix_status) -> Error {
+        let kind = ErrorKind::from_status(status).unwrap_or(ErrorKind::Device);
+        Error::Status {
+            kind,
+            message: format!("plugin {} ({}): {what} failed (status {status})", self.lib.name, self.lib.path.display()),
+        }
+    }
+}
