@@ -93,7 +93,7 @@ pub const HAPTIX_CAP_POSITION_CONTROL: u32 = 16;
 /// Takes force (or current) commands.
 pub const HAPTIX_CAP_FORCE_CONTROL: u32 = 32;
 /// A simulation, not hardware.
-pub const HAPTIX_CAP_SIMULATED: u32 = 1 << 31;
+pub const HAPTIX_CAP_SIMULATED: u32 = 0x8000_0000;
 
 /// Device status: open, forces off.
 pub const HAPTIX_DEVICE_IDLE: u32 = 0;

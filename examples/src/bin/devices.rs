@@ -1,1 +1,202 @@
-fn main() {}
+//! Lists every haptix plugin found (built-in or file), its version and its devices with roles and
+//! limits. Each device is opened with its default configuration to read its limits (forces stay off:
+//! no device is started).
+//!
+//! ```sh
+//! cargo run --release -p haptix-examples --bin devices
+//! HAPTIX_PLUGIN_PATH=target/release cargo run --release -p haptix-examples --bin devices -- --json
+//! ```
+
+use clap::Parser;
+use haptix::plugin::{PluginSource, Registry};
+use haptix::{Capabilities, DeviceInfo};
+use serde::Serialize;
+
+/// List haptix plugins and their devices.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct Listing {
+    search_path: Vec<String>,
+    plugins: Vec<PluginListing>,
+    refused: Vec<RefusedListing>,
+}
+
+#[derive(Serialize)]
+struct PluginListing {
+    name: String,
+    version: String,
+    /// "built-in" or the file path.
+    source: String,
+    devices: Vec<DeviceListing>,
+    /// Set when the plugin could not enumerate its devices.
+    error: Option<String>,
+}
+
+#[derive(Serialize)]
+struct DeviceListing {
+    id: String,
+    name: String,
+    roles: Vec<&'static str>,
+    info: Option<InfoListing>,
+    /// Set when the device could not be opened to read its limits.
+    error: Option<String>,
+}
+
+#[derive(Serialize)]
+struct InfoListing {
+    vendor: String,
+    model: String,
+    serial: String,
+    dof: u32,
+    capabilities: Vec<String>,
+    max_force_n: f64,
+    max_velocity_m_s: f64,
+    max_fingertip_force_n: f64,
+    workspace_min_m: [f64; 3],
+    workspace_max_m: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct RefusedListing {
+    path: String,
+    reason: String,
+}
+
+fn info_listing(info: &DeviceInfo) -> InfoListing {
+    let names = [
+        (Capabilities::FORCE_OUTPUT, "force-output"),
+        (Capabilities::BUTTONS, "buttons"),
+        (Capabilities::FORCE_SENSOR, "force-sensor"),
+        (Capabilities::GRAVITY_COMPENSATION, "gravity-compensation"),
+        (Capabilities::POSITION_CONTROL, "position-control"),
+        (Capabilities::FORCE_CONTROL, "force-control"),
+        (Capabilities::SIMULATED, "simulated"),
+    ];
+    InfoListing {
+        vendor: info.vendor.clone(),
+        model: info.model.clone(),
+        serial: info.serial.clone(),
+        dof: info.dof,
+        capabilities: names
+            .iter()
+            .filter(|(c, _)| info.capabilities.contains(*c))
+            .map(|(_, n)| (*n).to_owned())
+            .collect(),
+        max_force_n: info.limits.max_force,
+        max_velocity_m_s: info.limits.max_velocity,
+        max_fingertip_force_n: info.limits.max_fingertip_force,
+        workspace_min_m: info.limits.workspace.min.to_array(),
+        workspace_max_m: info.limits.workspace.max.to_array(),
+    }
+}
+
+fn listing(registry: &Registry) -> Listing {
+    let plugins = registry
+        .plugins()
+        .iter()
+        .map(|entry| {
+            let p = &entry.plugin;
+            let source = match &entry.source {
+                PluginSource::BuiltIn => "built-in".to_owned(),
+                PluginSource::File(path) => path.display().to_string(),
+            };
+            let (devices, error) = match p.enumerate() {
+                Ok(list) => (
+                    list.into_iter()
+                        .map(|d| {
+                            let (info, error) = match p.open(&d.id, "") {
+                                Ok(dev) => (Some(info_listing(dev.info())), None),
+                                Err(e) => (None, Some(e.to_string())),
+                            };
+                            DeviceListing { id: d.id, name: d.name, roles: d.roles.names(), info, error }
+                        })
+                        .collect(),
+                    None,
+                ),
+                Err(e) => (Vec::new(), Some(e.to_string())),
+            };
+            PluginListing { name: p.name().to_owned(), version: p.version().to_owned(), source, devices, error }
+        })
+        .collect();
+    Listing {
+        search_path: Registry::search_path().iter().map(|p| p.display().to_string()).collect(),
+        plugins,
+        refused: registry
+            .refused()
+            .iter()
+            .map(|r| RefusedListing { path: r.path.display().to_string(), reason: r.error.to_string() })
+            .collect(),
+    }
+}
+
+fn print_table(l: &Listing) {
+    println!("haptix {}: {} plugin(s)", haptix::VERSION, l.plugins.len());
+    for p in &l.plugins {
+        println!();
+        println!("plugin {} {} ({})", p.name, p.version, p.source);
+        if let Some(e) = &p.error {
+            println!("  cannot enumerate: {e}");
+        }
+        for d in &p.devices {
+            println!("  {:<18} {:<20} {}", d.id, d.roles.join("+"), d.name);
+            match (&d.info, &d.error) {
+                (Some(i), _) => {
+                    let mut parts = Vec::new();
+                    let moves = d.roles.iter().any(|r| *r == "master" || *r == "slave");
+                    if moves {
+                        let [a, b, c] = i.workspace_min_m;
+                        let [x, y, z] = i.workspace_max_m;
+                        parts.push(format!("max force {:.1} N", i.max_force_n));
+                        parts.push(format!("max speed {:.2} m/s", i.max_velocity_m_s));
+                        parts.push(format!("workspace [{a:.3}, {x:.3}] x [{b:.3}, {y:.3}] x [{c:.3}, {z:.3}] m"));
+                    }
+                    if i.max_fingertip_force_n > 0.0 {
+                        parts.push(format!("fingertip force {:.1} N", i.max_fingertip_force_n));
+                    }
+                    parts.push(format!("{} DoF", i.dof));
+                    println!("  {:<18} {}", "", parts.join(", "));
+                }
+                (None, Some(e)) => println!("  {:<18} cannot open: {e}", ""),
+                (None, None) => {}
+            }
+        }
+    }
+    if !l.refused.is_empty() {
+        println!();
+        println!("refused plugin files:");
+        for r in &l.refused {
+            println!("  {}", r.reason);
+        }
+    }
+    println!();
+    println!("search path ({} then the executable's folder, then system folders):", haptix::plugin::PLUGIN_PATH_VAR);
+    for p in &l.search_path {
+        println!("  {p}");
+    }
+}
+
+fn main() {
+    let args = Args::parse();
+    let mut registry = Registry::new();
+    registry.register_builtin(haptix_sim::SimPlugin);
+    registry.discover();
+    let l = listing(&registry);
+    if args.json {
+        match serde_json::to_string_pretty(&l) {
+            Ok(s) => println!("{s}"),
+            Err(e) => {
+                eprintln!("devices: cannot write JSON: {e}");
+                std::process::exit(1);
+            }
+        }
+    } else {
+        print_table(&l);
+    }
+}

@@ -96,6 +96,8 @@ impl Registry {
         }
         out.push(PathBuf::from("/usr/local/lib/haptix/plugins"));
         out.push(PathBuf::from("/usr/lib/haptix/plugins"));
+        let mut seen = HashSet::new();
+        out.retain(|p| seen.insert(p.canonicalize().unwrap_or_else(|_| p.clone())));
         out
     }
 
