@@ -8,14 +8,29 @@ use std::process::Command;
 fn compile(include: &Path, src: &Path, out: &Path, defines: &[&str]) {
     let compiler = cc::Build::new().get_compiler();
     let mut cmd: Command = compiler.to_command();
-    cmd.args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared", "-fvisibility=hidden"]);
+    cmd.args([
+        "-std=c99",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-pedantic",
+        "-fPIC",
+        "-shared",
+        "-fvisibility=hidden",
+    ]);
     cmd.arg("-I").arg(include);
     for d in defines {
         cmd.arg(format!("-D{d}"));
     }
     cmd.arg("-o").arg(out).arg(src).arg("-lm");
-    let status = cmd.status().unwrap_or_else(|e| panic!("cannot run the C compiler: {e}"));
-    assert!(status.success(), "compiling {} ({defines:?}) failed", src.display());
+    let status = cmd
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run the C compiler: {e}"));
+    assert!(
+        status.success(),
+        "compiling {} ({defines:?}) failed",
+        src.display()
+    );
 }
 
 /// The first ```c block of a Markdown file.
@@ -40,7 +55,12 @@ fn main() {
     std::fs::write(&doc_src, c_block(&std::fs::read_to_string(&doc).unwrap())).unwrap();
     let plugins = out.join("plugins");
     std::fs::create_dir_all(&plugins).unwrap();
-    compile(&include, &doc_src, &plugins.join("libspring_c_plugin.so"), &[]);
+    compile(
+        &include,
+        &doc_src,
+        &plugins.join("libspring_c_plugin.so"),
+        &[],
+    );
 
     let bad = out.join("broken");
     std::fs::create_dir_all(&bad).unwrap();
@@ -53,7 +73,12 @@ fn main() {
         ("init_fails", &["INIT_FAILS"][..]),
         ("bad_vtable", &[][..]),
     ] {
-        compile(&include, &broken, &bad.join(format!("lib{name}_plugin.so")), defines);
+        compile(
+            &include,
+            &broken,
+            &bad.join(format!("lib{name}_plugin.so")),
+            defines,
+        );
     }
     println!("cargo:rustc-env=HAPTIX_TEST_FIXTURES={}", out.display());
 }

@@ -281,7 +281,7 @@ typedef struct haptix_device {
 } haptix_device;
 
 // The one symbol a plugin exports, named `haptix_entry`. Required: every function but
-// `get_extension`.
+// `get_extension` and `last_error`.
 typedef struct haptix_plugin_entry {
   // The ABI the plugin was built against; checked before anything else.
   struct haptix_abi_version abi;
@@ -304,6 +304,9 @@ typedef struct haptix_plugin_entry {
   haptix_status (*open)(const char *device_id, const char *config, struct haptix_device **out);
   // `[any]` A plugin extension table by id (`"org.haptix.x/1"`), or NULL. May be NULL.
   const void *(*get_extension)(const char *id);
+  // `[main]` Copies the message of the last failed `init`, `enumerate` or `open` into `buf` with
+  // the `(buf, len, out_len)` convention of `haptix_device_vtable.last_error`. May be NULL.
+  haptix_status (*last_error)(char *buf, size_t len, size_t *out_len);
 } haptix_plugin_entry;
 
 // Success.

@@ -7,7 +7,7 @@
 //! The header is generated with a pinned cbindgen by the test `header_is_fresh`; CI fails when the
 //! checked-in header is stale. Regenerate with `HAPTIX_BLESS=1 cargo test -p haptix-c --test header`.
 
-use std::ffi::{c_char, CStr};
+use std::ffi::{CStr, c_char};
 
 use haptix::ErrorKind;
 pub use haptix::abi::*;
@@ -57,7 +57,9 @@ pub extern "C" fn haptix_status_describe(status: haptix_status) -> *const c_char
         Some(ErrorKind::PluginRefused) => c"the plugin was refused by the loader".as_ptr(),
         Some(ErrorKind::Config) => c"the configuration was rejected".as_ptr(),
         Some(ErrorKind::Io) => c"I/O error".as_ptr(),
-        Some(ErrorKind::Panic) => c"a panic was caught at the boundary; the device is faulted".as_ptr(),
+        Some(ErrorKind::Panic) => {
+            c"a panic was caught at the boundary; the device is faulted".as_ptr()
+        }
         Some(ErrorKind::Timeout) => c"a timeout or watchdog expired".as_ptr(),
         _ => c"unknown status".as_ptr(),
     }
@@ -83,7 +85,12 @@ mod tests {
     #[test]
     fn version_string_matches_macros() {
         // SAFETY: static NUL-terminated string.
-        let v = unsafe { CStr::from_ptr(haptix_version()) }.to_str().unwrap();
-        assert_eq!(v, format!("{HAPTIX_VERSION_MAJOR}.{HAPTIX_VERSION_MINOR}.{HAPTIX_VERSION_PATCH}"));
+        let v = unsafe { CStr::from_ptr(haptix_version()) }
+            .to_str()
+            .unwrap();
+        assert_eq!(
+            v,
+            format!("{HAPTIX_VERSION_MAJOR}.{HAPTIX_VERSION_MINOR}.{HAPTIX_VERSION_PATCH}")
+        );
     }
 }

@@ -332,12 +332,16 @@ pub struct haptix_device_vtable {
     pub struct_size: u32,
     /// `[main]` Writes what the device is into `out` (the caller sets `out->struct_size`).
     pub info: Option<
-        unsafe extern "C" fn(device: *mut haptix_device, out: *mut haptix_device_info) -> haptix_status,
+        unsafe extern "C" fn(
+            device: *mut haptix_device,
+            out: *mut haptix_device_info,
+        ) -> haptix_status,
     >,
     /// `[main]` Enables output at `servo_rate_hz`; forces stay zero until the first command. May
     /// allocate.
-    pub start:
-        Option<unsafe extern "C" fn(device: *mut haptix_device, servo_rate_hz: f64) -> haptix_status>,
+    pub start: Option<
+        unsafe extern "C" fn(device: *mut haptix_device, servo_rate_hz: f64) -> haptix_status,
+    >,
     /// `[main]` Zeroes output, safe state.
     pub stop: Option<unsafe extern "C" fn(device: *mut haptix_device) -> haptix_status>,
     /// `[any]` `HAPTIX_DEVICE_IDLE`, `HAPTIX_DEVICE_RUNNING` or `HAPTIX_DEVICE_FAULTED`.
@@ -355,8 +359,9 @@ pub struct haptix_device_vtable {
         ) -> haptix_status,
     >,
     /// `[any]` A device extension table by id, or NULL. May be NULL.
-    pub get_extension:
-        Option<unsafe extern "C" fn(device: *mut haptix_device, id: *const c_char) -> *const c_void>,
+    pub get_extension: Option<
+        unsafe extern "C" fn(device: *mut haptix_device, id: *const c_char) -> *const c_void,
+    >,
     /// The master role, or NULL.
     pub master: *const haptix_master_vtable,
     /// The slave role, or NULL.
@@ -366,7 +371,7 @@ pub struct haptix_device_vtable {
 }
 
 /// The one symbol a plugin exports, named `haptix_entry`. Required: every function but
-/// `get_extension`.
+/// `get_extension` and `last_error`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct haptix_plugin_entry {
@@ -403,6 +408,11 @@ pub struct haptix_plugin_entry {
     >,
     /// `[any]` A plugin extension table by id (`"org.haptix.x/1"`), or NULL. May be NULL.
     pub get_extension: Option<unsafe extern "C" fn(id: *const c_char) -> *const c_void>,
+    /// `[main]` Copies the message of the last failed `init`, `enumerate` or `open` into `buf` with
+    /// the `(buf, len, out_len)` convention of `haptix_device_vtable.last_error`. May be NULL.
+    pub last_error: Option<
+        unsafe extern "C" fn(buf: *mut c_char, len: usize, out_len: *mut usize) -> haptix_status,
+    >,
 }
 
 // SAFETY: the entry is immutable static data (string literals and function pointers).
@@ -418,7 +428,11 @@ unsafe impl Send for haptix_device_vtable {}
 
 impl From<Vec3> for haptix_vec3 {
     fn from(v: Vec3) -> Self {
-        haptix_vec3 { x: v.x, y: v.y, z: v.z }
+        haptix_vec3 {
+            x: v.x,
+            y: v.y,
+            z: v.z,
+        }
     }
 }
 
@@ -446,20 +460,27 @@ impl From<haptix_limits> for Limits {
             max_force: l.max_force,
             max_velocity: l.max_velocity,
             max_fingertip_force: l.max_fingertip_force,
-            workspace: Aabb { min: l.workspace_min.into(), max: l.workspace_max.into() },
+            workspace: Aabb {
+                min: l.workspace_min.into(),
+                max: l.workspace_max.into(),
+            },
         }
     }
 }
 
 impl From<MasterCommand> for haptix_master_command {
     fn from(c: MasterCommand) -> Self {
-        haptix_master_command { force: c.force.into() }
+        haptix_master_command {
+            force: c.force.into(),
+        }
     }
 }
 
 impl From<haptix_master_command> for MasterCommand {
     fn from(c: haptix_master_command) -> Self {
-        MasterCommand { force: c.force.into() }
+        MasterCommand {
+            force: c.force.into(),
+        }
     }
 }
 
@@ -518,7 +539,9 @@ impl TryFrom<haptix_slave_command> for SlaveCommand {
                 velocity: c.velocity.into(),
             }),
             HAPTIX_SLAVE_FORCE => Ok(SlaveCommand::Force(c.force.into())),
-            m => Err(crate::Error::invalid(format!("unknown slave command mode {m}"))),
+            m => Err(crate::Error::invalid(format!(
+                "unknown slave command mode {m}"
+            ))),
         }
     }
 }
@@ -547,25 +570,37 @@ impl From<haptix_slave_state> for SlaveState {
 
 impl From<CutaneousCommand> for haptix_cutaneous_command {
     fn from(c: CutaneousCommand) -> Self {
-        haptix_cutaneous_command { force: c.force.into() }
+        haptix_cutaneous_command {
+            force: c.force.into(),
+        }
     }
 }
 
 impl From<haptix_cutaneous_command> for CutaneousCommand {
     fn from(c: haptix_cutaneous_command) -> Self {
-        CutaneousCommand { force: c.force.into() }
+        CutaneousCommand {
+            force: c.force.into(),
+        }
     }
 }
 
 impl From<CutaneousState> for haptix_cutaneous_state {
     fn from(s: CutaneousState) -> Self {
-        haptix_cutaneous_state { t: s.t, force: s.force.into(), target: s.target.into() }
+        haptix_cutaneous_state {
+            t: s.t,
+            force: s.force.into(),
+            target: s.target.into(),
+        }
     }
 }
 
 impl From<haptix_cutaneous_state> for CutaneousState {
     fn from(s: haptix_cutaneous_state) -> Self {
-        CutaneousState { t: s.t, force: s.force.into(), target: s.target.into() }
+        CutaneousState {
+            t: s.t,
+            force: s.force.into(),
+            target: s.target.into(),
+        }
     }
 }
 
@@ -583,13 +618,25 @@ mod tests {
     fn slave_command_round_trip_and_unknown_mode() {
         for c in [
             SlaveCommand::Hold,
-            SlaveCommand::Position { position: Vec3::X, velocity: Vec3::Y },
+            SlaveCommand::Position {
+                position: Vec3::X,
+                velocity: Vec3::Y,
+            },
             SlaveCommand::Force(Vec3::Z),
         ] {
-            assert_eq!(SlaveCommand::try_from(haptix_slave_command::from(c)).unwrap(), c);
+            assert_eq!(
+                SlaveCommand::try_from(haptix_slave_command::from(c)).unwrap(),
+                c
+            );
         }
-        let bad = haptix_slave_command { mode: 42, ..Default::default() };
-        assert_eq!(SlaveCommand::try_from(bad).unwrap_err().kind(), crate::ErrorKind::InvalidArgument);
+        let bad = haptix_slave_command {
+            mode: 42,
+            ..Default::default()
+        };
+        assert_eq!(
+            SlaveCommand::try_from(bad).unwrap_err().kind(),
+            crate::ErrorKind::InvalidArgument
+        );
     }
 
     #[test]

@@ -94,7 +94,9 @@ impl Limits {
             )));
         }
         if !self.workspace.is_valid() {
-            return Err(Error::invalid("workspace min must be <= max on every axis, and finite"));
+            return Err(Error::invalid(
+                "workspace min must be <= max on every axis, and finite",
+            ));
         }
         Ok(())
     }
@@ -354,6 +356,22 @@ pub trait Cutaneous: Device {
     }
 }
 
+macro_rules! debug_by_info {
+    ($($t:ident),*) => {$(
+        impl std::fmt::Debug for dyn $t + '_ {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                let info = self.info();
+                f.debug_struct(stringify!($t))
+                    .field("id", &info.id)
+                    .field("name", &info.name)
+                    .field("roles", &info.roles)
+                    .finish()
+            }
+        }
+    )*};
+}
+debug_by_info!(Device, Master, Slave, Cutaneous);
+
 /// The master role of `device`, or a clear error naming the device.
 pub fn master_of(device: &mut dyn Device) -> Result<&mut dyn Master> {
     let id = device.info().id.clone();
@@ -384,14 +402,42 @@ mod tests {
 
     #[test]
     fn commands_reject_non_finite() {
-        assert!(MasterCommand { force: Vec3::new(0.0, f64::NAN, 0.0) }.validate().is_err());
-        assert!(MasterCommand { force: Vec3::new(f64::INFINITY, 0.0, 0.0) }.validate().is_err());
+        assert!(
+            MasterCommand {
+                force: Vec3::new(0.0, f64::NAN, 0.0)
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            MasterCommand {
+                force: Vec3::new(f64::INFINITY, 0.0, 0.0)
+            }
+            .validate()
+            .is_err()
+        );
         assert!(MasterCommand { force: Vec3::ONE }.validate().is_ok());
-        let bad = SlaveCommand::Position { position: Vec3::ZERO, velocity: Vec3::splat(f64::NEG_INFINITY) };
-        assert_eq!(bad.validate().unwrap_err().kind(), crate::ErrorKind::NotFinite);
-        assert!(SlaveCommand::Force(Vec3::splat(f64::NAN)).validate().is_err());
+        let bad = SlaveCommand::Position {
+            position: Vec3::ZERO,
+            velocity: Vec3::splat(f64::NEG_INFINITY),
+        };
+        assert_eq!(
+            bad.validate().unwrap_err().kind(),
+            crate::ErrorKind::NotFinite
+        );
+        assert!(
+            SlaveCommand::Force(Vec3::splat(f64::NAN))
+                .validate()
+                .is_err()
+        );
         assert!(SlaveCommand::Hold.validate().is_ok());
-        assert!(CutaneousCommand { force: Vec3::new(0.0, 0.0, f64::NAN) }.validate().is_err());
+        assert!(
+            CutaneousCommand {
+                force: Vec3::new(0.0, 0.0, f64::NAN)
+            }
+            .validate()
+            .is_err()
+        );
     }
 
     #[test]
@@ -411,7 +457,10 @@ mod tests {
 
     #[test]
     fn role_names() {
-        assert_eq!((Roles::MASTER | Roles::CUTANEOUS).names(), ["master", "cutaneous"]);
+        assert_eq!(
+            (Roles::MASTER | Roles::CUTANEOUS).names(),
+            ["master", "cutaneous"]
+        );
         assert!(Roles::empty().names().is_empty());
     }
 }

@@ -255,7 +255,10 @@ mod tests {
             path: "/x/libfoo.so".into(),
             reason: "no `haptix_entry` symbol".into(),
         };
-        assert_eq!(e.to_string(), "plugin /x/libfoo.so: refused: no `haptix_entry` symbol");
+        assert_eq!(
+            e.to_string(),
+            "plugin /x/libfoo.so: refused: no `haptix_entry` symbol"
+        );
         assert_eq!(e.status(), abi::HAPTIX_STATUS_PLUGIN_REFUSED);
     }
 }

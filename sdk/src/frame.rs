@@ -29,24 +29,44 @@ impl Default for FrameMap {
 
 impl FrameMap {
     /// Same axes, same origin, scale 1.
-    pub const IDENTITY: FrameMap =
-        FrameMap { rotation: Rotation::IDENTITY, translation: Vec3::ZERO, scale: 1.0, force_scale: 1.0 };
+    pub const IDENTITY: FrameMap = FrameMap {
+        rotation: Rotation::IDENTITY,
+        translation: Vec3::ZERO,
+        scale: 1.0,
+        force_scale: 1.0,
+    };
 
     /// Builds a map, rejecting a non-unit rotation, a non-positive scale or non-finite values.
-    pub fn new(rotation: Rotation, translation: Vec3, scale: f64, force_scale: f64) -> Result<Self> {
+    pub fn new(
+        rotation: Rotation,
+        translation: Vec3,
+        scale: f64,
+        force_scale: f64,
+    ) -> Result<Self> {
         if !rotation.is_finite() || (rotation.length() - 1.0).abs() > 1e-9 {
-            return Err(Error::invalid("frame rotation must be a finite unit quaternion"));
+            return Err(Error::invalid(
+                "frame rotation must be a finite unit quaternion",
+            ));
         }
         if !translation.is_finite() {
             return Err(Error::invalid("frame translation must be finite"));
         }
         if !(scale.is_finite() && scale > 0.0) {
-            return Err(Error::invalid(format!("frame scale must be finite and > 0, got {scale}")));
+            return Err(Error::invalid(format!(
+                "frame scale must be finite and > 0, got {scale}"
+            )));
         }
         if !(force_scale.is_finite() && force_scale >= 0.0) {
-            return Err(Error::invalid(format!("force scale must be finite and >= 0, got {force_scale}")));
+            return Err(Error::invalid(format!(
+                "force scale must be finite and >= 0, got {force_scale}"
+            )));
         }
-        Ok(FrameMap { rotation, translation, scale, force_scale })
+        Ok(FrameMap {
+            rotation,
+            translation,
+            scale,
+            force_scale,
+        })
     }
 
     /// A master position (m) in the slave frame.
@@ -80,7 +100,13 @@ mod tests {
 
     #[test]
     fn round_trip_and_scale() {
-        let m = FrameMap::new(Rotation::from_rotation_z(0.7), Vec3::new(0.1, -0.2, 0.05), 0.25, 2.0).unwrap();
+        let m = FrameMap::new(
+            Rotation::from_rotation_z(0.7),
+            Vec3::new(0.1, -0.2, 0.05),
+            0.25,
+            2.0,
+        )
+        .unwrap();
         let x = Vec3::new(0.03, 0.01, -0.02);
         let back = m.position_to_master(m.position_to_slave(x));
         assert!((back - x).length() < 1e-15);
@@ -95,7 +121,15 @@ mod tests {
 
     #[test]
     fn rejects_bad_parameters() {
-        assert!(FrameMap::new(Rotation::from_xyzw(0.0, 0.0, 0.0, 2.0), Vec3::ZERO, 1.0, 1.0).is_err());
+        assert!(
+            FrameMap::new(
+                Rotation::from_xyzw(0.0, 0.0, 0.0, 2.0),
+                Vec3::ZERO,
+                1.0,
+                1.0
+            )
+            .is_err()
+        );
         assert!(FrameMap::new(Rotation::IDENTITY, Vec3::ZERO, 0.0, 1.0).is_err());
         assert!(FrameMap::new(Rotation::IDENTITY, Vec3::ZERO, f64::NAN, 1.0).is_err());
         assert!(FrameMap::new(Rotation::IDENTITY, Vec3::splat(f64::INFINITY), 1.0, 1.0).is_err());

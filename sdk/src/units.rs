@@ -92,13 +92,19 @@ mod tests {
         let f = clamp_norm(Vec3::new(3.0, 4.0, 0.0), 2.5);
         assert!((f.length() - 2.5).abs() < 1e-12);
         assert!((f.x / f.y - 0.75).abs() < 1e-12);
-        assert_eq!(clamp_norm(Vec3::new(0.1, 0.0, 0.0), 2.5), Vec3::new(0.1, 0.0, 0.0));
+        assert_eq!(
+            clamp_norm(Vec3::new(0.1, 0.0, 0.0), 2.5),
+            Vec3::new(0.1, 0.0, 0.0)
+        );
     }
 
     #[test]
     fn clamp_norm_rejects_non_finite() {
         assert_eq!(clamp_norm(Vec3::new(f64::NAN, 0.0, 0.0), 1.0), Vec3::ZERO);
-        assert_eq!(clamp_norm(Vec3::new(f64::INFINITY, 0.0, 0.0), 1.0), Vec3::ZERO);
+        assert_eq!(
+            clamp_norm(Vec3::new(f64::INFINITY, 0.0, 0.0), 1.0),
+            Vec3::ZERO
+        );
         assert_eq!(clamp_norm(Vec3::X, f64::NAN), Vec3::ZERO);
         assert_eq!(clamp_norm(Vec3::X, 0.0), Vec3::ZERO);
     }
@@ -108,9 +114,18 @@ mod tests {
         let b = Aabb::centered(Vec3::splat(0.1));
         assert!(b.contains(Vec3::new(0.1, -0.1, 0.0)));
         assert!(!b.contains(Vec3::new(0.1001, 0.0, 0.0)));
-        assert_eq!(b.clamp(Vec3::new(1.0, 0.0, -1.0)), Vec3::new(0.1, 0.0, -0.1));
+        assert_eq!(
+            b.clamp(Vec3::new(1.0, 0.0, -1.0)),
+            Vec3::new(0.1, 0.0, -0.1)
+        );
         assert!(b.is_valid());
-        assert!(!Aabb { min: Vec3::X, max: Vec3::ZERO }.is_valid());
+        assert!(
+            !Aabb {
+                min: Vec3::X,
+                max: Vec3::ZERO
+            }
+            .is_valid()
+        );
     }
 
     #[test]

@@ -81,6 +81,7 @@ HAPTIX_EXPORT const haptix_plugin_entry haptix_entry = {
 #else
     open_device,
 #endif
-    NULL,
+    NULL, /* get_extension */
+    NULL, /* last_error */
 };
 #endif

@@ -115,37 +115,62 @@ fn listing(registry: &Registry) -> Listing {
                                 Ok(dev) => (Some(info_listing(dev.info())), None),
                                 Err(e) => (None, Some(e.to_string())),
                             };
-                            DeviceListing { id: d.id, name: d.name, roles: d.roles.names(), info, error }
+                            DeviceListing {
+                                id: d.id,
+                                name: d.name,
+                                roles: d.roles.names(),
+                                info,
+                                error,
+                            }
                         })
                         .collect(),
                     None,
                 ),
                 Err(e) => (Vec::new(), Some(e.to_string())),
             };
-            PluginListing { name: p.name().to_owned(), version: p.version().to_owned(), source, devices, error }
+            PluginListing {
+                name: p.name().to_owned(),
+                version: p.version().to_owned(),
+                source,
+                devices,
+                error,
+            }
         })
         .collect();
     Listing {
-        search_path: Registry::search_path().iter().map(|p| p.display().to_string()).collect(),
+        search_path: Registry::search_path()
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect(),
         plugins,
         refused: registry
             .refused()
             .iter()
-            .map(|r| RefusedListing { path: r.path.display().to_string(), reason: r.error.to_string() })
+            .map(|r| RefusedListing {
+                path: r.path.display().to_string(),
+                reason: r.error.to_string(),
+            })
             .collect(),
     }
 }
 
-fn print_table(l: &Listing) {
-    println!("haptix {}: {} plugin(s)", haptix::VERSION, l.plugins.len());
+fn table(l: &Listing) -> String {
+    use std::fmt::Write as _;
+    let mut o = String::new();
+    let _ = writeln!(
+        o,
+        "haptix {}: {} plugin(s)",
+        haptix::VERSION,
+        l.plugins.len()
+    );
     for p in &l.plugins {
-        println!();
-        println!("plugin {} {} ({})", p.name, p.version, p.source);
+        let _ = writeln!(o);
+        let _ = writeln!(o, "plugin {} {} ({})", p.name, p.version, p.source);
         if let Some(e) = &p.error {
-            println!("  cannot enumerate: {e}");
+            let _ = writeln!(o, "  cannot enumerate: {e}");
         }
         for d in &p.devices {
-            println!("  {:<18} {:<20} {}", d.id, d.roles.join("+"), d.name);
+            let _ = writeln!(o, "  {:<18} {:<20} {}", d.id, d.roles.join("+"), d.name);
             match (&d.info, &d.error) {
                 (Some(i), _) => {
                     let mut parts = Vec::new();
@@ -155,31 +180,40 @@ fn print_table(l: &Listing) {
                         let [x, y, z] = i.workspace_max_m;
                         parts.push(format!("max force {:.1} N", i.max_force_n));
                         parts.push(format!("max speed {:.2} m/s", i.max_velocity_m_s));
-                        parts.push(format!("workspace [{a:.3}, {x:.3}] x [{b:.3}, {y:.3}] x [{c:.3}, {z:.3}] m"));
+                        parts.push(format!(
+                            "workspace [{a:.3}, {x:.3}] x [{b:.3}, {y:.3}] x [{c:.3}, {z:.3}] m"
+                        ));
                     }
                     if i.max_fingertip_force_n > 0.0 {
                         parts.push(format!("fingertip force {:.1} N", i.max_fingertip_force_n));
                     }
                     parts.push(format!("{} DoF", i.dof));
-                    println!("  {:<18} {}", "", parts.join(", "));
+                    let _ = writeln!(o, "  {:<18} {}", "", parts.join(", "));
                 }
-                (None, Some(e)) => println!("  {:<18} cannot open: {e}", ""),
+                (None, Some(e)) => {
+                    let _ = writeln!(o, "  {:<18} cannot open: {e}", "");
+                }
                 (None, None) => {}
             }
         }
     }
     if !l.refused.is_empty() {
-        println!();
-        println!("refused plugin files:");
+        let _ = writeln!(o);
+        let _ = writeln!(o, "refused plugin files:");
         for r in &l.refused {
-            println!("  {}", r.reason);
+            let _ = writeln!(o, "  {}", r.reason);
         }
     }
-    println!();
-    println!("search path ({} then the executable's folder, then system folders):", haptix::plugin::PLUGIN_PATH_VAR);
+    let _ = writeln!(o);
+    let _ = writeln!(
+        o,
+        "search path ({} then the executable's folder, then system folders):",
+        haptix::plugin::PLUGIN_PATH_VAR
+    );
     for p in &l.search_path {
-        println!("  {p}");
+        let _ = writeln!(o, "  {p}");
     }
+    o
 }
 
 fn main() {
@@ -188,15 +222,17 @@ fn main() {
     registry.register_builtin(haptix_sim::SimPlugin);
     registry.discover();
     let l = listing(&registry);
-    if args.json {
+    let text = if args.json {
         match serde_json::to_string_pretty(&l) {
-            Ok(s) => println!("{s}"),
+            Ok(s) => s + "\n",
             Err(e) => {
                 eprintln!("devices: cannot write JSON: {e}");
                 std::process::exit(1);
             }
         }
     } else {
-        print_table(&l);
-    }
+        table(&l)
+    };
+    // A closed pipe (`devices | head`) is not an error worth a panic.
+    let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
 }

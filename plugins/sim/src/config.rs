@@ -42,7 +42,8 @@ pub struct SimConfig {
 impl SimConfig {
     /// Parses and validates a TOML configuration string; `""` gives the defaults.
     pub fn from_toml(text: &str) -> Result<SimConfig> {
-        let cfg: SimConfig = toml::from_str(text).map_err(|e| Error::config(format!("sim: {e}")))?;
+        let cfg: SimConfig =
+            toml::from_str(text).map_err(|e| Error::config(format!("sim: {e}")))?;
         if let Some(m) = &cfg.master {
             m.validate()?;
         }
@@ -60,7 +61,9 @@ fn positive(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::config(format!("sim: `{name}` must be finite and > 0, got {v}")))
+        Err(Error::config(format!(
+            "sim: `{name}` must be finite and > 0, got {v}"
+        )))
     }
 }
 
@@ -68,7 +71,9 @@ fn non_negative(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(Error::config(format!("sim: `{name}` must be finite and >= 0, got {v}")))
+        Err(Error::config(format!(
+            "sim: `{name}` must be finite and >= 0, got {v}"
+        )))
     }
 }
 
@@ -76,7 +81,9 @@ fn finite_vec(name: &str, v: Vec3) -> Result<()> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(Error::config(format!("sim: `{name}` must be finite, got {v}")))
+        Err(Error::config(format!(
+            "sim: `{name}` must be finite, got {v}"
+        )))
     }
 }
 
@@ -84,7 +91,9 @@ fn valid_box(name: &str, b: &Aabb) -> Result<()> {
     if b.is_valid() {
         Ok(())
     } else {
-        Err(Error::config(format!("sim: `{name}` needs finite min <= max on every axis")))
+        Err(Error::config(format!(
+            "sim: `{name}` needs finite min <= max on every axis"
+        )))
     }
 }
 
@@ -134,15 +143,22 @@ impl MasterConfig {
         valid_box("master.workspace", &self.workspace)?;
         finite_vec("master.start", self.start)?;
         if !self.workspace.contains(self.start) {
-            return Err(Error::config("sim: `master.start` lies outside `master.workspace`"));
+            return Err(Error::config(
+                "sim: `master.start` lies outside `master.workspace`",
+            ));
         }
         self.operator.validate()?;
         for b in &self.buttons {
             if b.button > 31 {
-                return Err(Error::config(format!("sim: button {} out of range 0..=31", b.button)));
+                return Err(Error::config(format!(
+                    "sim: button {} out of range 0..=31",
+                    b.button
+                )));
             }
             if !(b.press.is_finite() && b.release.is_finite() && b.press <= b.release) {
-                return Err(Error::config("sim: a button needs finite `press` <= `release` (s)"));
+                return Err(Error::config(
+                    "sim: a button needs finite `press` <= `release` (s)",
+                ));
             }
         }
         Ok(())
@@ -183,7 +199,11 @@ impl OperatorConfig {
     fn validate(&self) -> Result<()> {
         match self {
             OperatorConfig::None => Ok(()),
-            OperatorConfig::Hand { stiffness, damping, path } => {
+            OperatorConfig::Hand {
+                stiffness,
+                damping,
+                path,
+            } => {
                 non_negative("master.operator.stiffness", *stiffness)?;
                 non_negative("master.operator.damping", *damping)?;
                 path.validate()
@@ -236,7 +256,12 @@ impl PathConfig {
                 finite_vec("path.start", *start)?;
                 finite_vec("path.velocity", *velocity)
             }
-            PathConfig::Sine { center, axis, amplitude, frequency } => {
+            PathConfig::Sine {
+                center,
+                axis,
+                amplitude,
+                frequency,
+            } => {
                 finite_vec("path.center", *center)?;
                 finite_vec("path.axis", *axis)?;
                 if axis.length() < 1e-12 {
@@ -247,12 +272,18 @@ impl PathConfig {
             }
             PathConfig::Waypoints { times, points } => {
                 if times.is_empty() || times.len() != points.len() {
-                    return Err(Error::config("sim: `path.times` and `path.points` need the same non-zero length"));
+                    return Err(Error::config(
+                        "sim: `path.times` and `path.points` need the same non-zero length",
+                    ));
                 }
                 if times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| w[1] <= w[0]) {
-                    return Err(Error::config("sim: `path.times` must be finite and strictly increasing"));
+                    return Err(Error::config(
+                        "sim: `path.times` must be finite and strictly increasing",
+                    ));
                 }
-                points.iter().try_for_each(|p| finite_vec("path.points", *p))
+                points
+                    .iter()
+                    .try_for_each(|p| finite_vec("path.points", *p))
             }
         }
     }
@@ -262,10 +293,18 @@ impl PathConfig {
         match self {
             PathConfig::Hold { position } => (*position, Vec3::ZERO),
             PathConfig::Line { start, velocity } => (*start + *velocity * t, *velocity),
-            PathConfig::Sine { center, axis, amplitude, frequency } => {
+            PathConfig::Sine {
+                center,
+                axis,
+                amplitude,
+                frequency,
+            } => {
                 let w = std::f64::consts::TAU * frequency;
                 let a = axis.normalize();
-                (*center + a * amplitude * (w * t).sin(), a * amplitude * w * (w * t).cos())
+                (
+                    *center + a * amplitude * (w * t).sin(),
+                    a * amplitude * w * (w * t).cos(),
+                )
             }
             PathConfig::Waypoints { times, points } => {
                 let last = times.len() - 1;
@@ -336,7 +375,9 @@ impl SlaveConfig {
         valid_box("slave.workspace", &self.workspace)?;
         finite_vec("slave.start", self.start)?;
         if !self.workspace.contains(self.start) {
-            return Err(Error::config("sim: `slave.start` lies outside `slave.workspace`"));
+            return Err(Error::config(
+                "sim: `slave.start` lies outside `slave.workspace`",
+            ));
         }
         self.environment.validate()
     }
@@ -366,11 +407,14 @@ impl EnvironmentConfig {
     fn validate(&self) -> Result<()> {
         match self {
             EnvironmentConfig::Free => Ok(()),
-            EnvironmentConfig::Wall { point, normal, stiffness, damping } => {
-                haptix::env::Wall::new(*point, *normal, *stiffness, *damping)
-                    .map(|_| ())
-                    .map_err(|e| Error::config(format!("sim: slave.environment: {e}")))
-            }
+            EnvironmentConfig::Wall {
+                point,
+                normal,
+                stiffness,
+                damping,
+            } => haptix::env::Wall::new(*point, *normal, *stiffness, *damping)
+                .map(|_| ())
+                .map_err(|e| Error::config(format!("sim: slave.environment: {e}"))),
         }
     }
 
@@ -378,9 +422,14 @@ impl EnvironmentConfig {
     pub fn build(&self) -> Result<Box<dyn haptix::env::Environment>> {
         Ok(match self {
             EnvironmentConfig::Free => Box::new(haptix::env::FreeSpace),
-            EnvironmentConfig::Wall { point, normal, stiffness, damping } => {
-                Box::new(haptix::env::Wall::new(*point, *normal, *stiffness, *damping)?)
-            }
+            EnvironmentConfig::Wall {
+                point,
+                normal,
+                stiffness,
+                damping,
+            } => Box::new(haptix::env::Wall::new(
+                *point, *normal, *stiffness, *damping,
+            )?),
         })
     }
 }
@@ -401,7 +450,12 @@ pub struct FingertipConfig {
 
 impl Default for FingertipConfig {
     fn default() -> Self {
-        FingertipConfig { bandwidth: 8.0, max_force: 5.0, max_tilt_deg: 30.0, sensor_noise: 0.005 }
+        FingertipConfig {
+            bandwidth: 8.0,
+            max_force: 5.0,
+            max_tilt_deg: 30.0,
+            sensor_noise: 0.005,
+        }
     }
 }
 
@@ -411,7 +465,9 @@ impl FingertipConfig {
         non_negative("fingertip.max_force", self.max_force)?;
         non_negative("fingertip.sensor_noise", self.sensor_noise)?;
         if !(self.max_tilt_deg.is_finite() && (0.0..90.0).contains(&self.max_tilt_deg)) {
-            return Err(Error::config("sim: `fingertip.max_tilt_deg` must be in [0, 90)"));
+            return Err(Error::config(
+                "sim: `fingertip.max_tilt_deg` must be in [0, 90)",
+            ));
         }
         Ok(())
     }
@@ -449,12 +505,23 @@ mod tests {
 
     #[test]
     fn paths() {
-        let line = PathConfig::Line { start: Vec3::ZERO, velocity: Vec3::new(0.0, 0.0, 0.005) };
+        let line = PathConfig::Line {
+            start: Vec3::ZERO,
+            velocity: Vec3::new(0.0, 0.0, 0.005),
+        };
         assert_eq!(line.at(2.0).0, Vec3::new(0.0, 0.0, 0.01));
-        let sine = PathConfig::Sine { center: Vec3::ZERO, axis: Vec3::Z * 3.0, amplitude: 0.002, frequency: 0.25 };
+        let sine = PathConfig::Sine {
+            center: Vec3::ZERO,
+            axis: Vec3::Z * 3.0,
+            amplitude: 0.002,
+            frequency: 0.25,
+        };
         let (x, v) = sine.at(1.0);
         assert!((x.z - 0.002).abs() < 1e-15 && v.z.abs() < 1e-15);
-        let wp = PathConfig::Waypoints { times: vec![0.0, 2.0], points: vec![Vec3::ZERO, Vec3::X * 0.02] };
+        let wp = PathConfig::Waypoints {
+            times: vec![0.0, 2.0],
+            points: vec![Vec3::ZERO, Vec3::X * 0.02],
+        };
         let (x, v) = wp.at(0.5);
         assert!((x.x - 0.005).abs() < 1e-15 && (v.x - 0.01).abs() < 1e-15);
         assert_eq!(wp.at(5.0), (Vec3::X * 0.02, Vec3::ZERO));

@@ -28,7 +28,10 @@ pub struct SimDevice {
 
 impl std::fmt::Debug for SimDevice {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimDevice").field("info", &self.info).field("status", &self.status).finish()
+        f.debug_struct("SimDevice")
+            .field("info", &self.info)
+            .field("status", &self.status)
+            .finish()
     }
 }
 
@@ -37,7 +40,11 @@ pub const DEVICES: [(&str, &str, Roles); 4] = [
     ("master", "Simulated master handle", Roles::MASTER),
     ("slave", "Simulated slave tool", Roles::SLAVE),
     ("fingertip", "Simulated fingertip display", Roles::CUTANEOUS),
-    ("master-fingertip", "Simulated master handle with a fingertip display", Roles::MASTER.union(Roles::CUTANEOUS)),
+    (
+        "master-fingertip",
+        "Simulated master handle with a fingertip display",
+        Roles::MASTER.union(Roles::CUTANEOUS),
+    ),
 ];
 
 impl SimDevice {
@@ -45,10 +52,15 @@ impl SimDevice {
     pub fn open(id: &str, cfg: &SimConfig) -> Result<SimDevice> {
         let Some(&(id, name, roles)) = DEVICES.iter().find(|d| d.0 == id) else {
             let known: Vec<&str> = DEVICES.iter().map(|d| d.0).collect();
-            return Err(Error::NotFound(format!("sim has no device `{id}` (it has: {})", known.join(", "))));
+            return Err(Error::NotFound(format!(
+                "sim has no device `{id}` (it has: {})",
+                known.join(", ")
+            )));
         };
         let reject = |section: &str| {
-            Err(Error::config(format!("sim: device `{id}` has no {section} role, but the config has a [{section}] section")))
+            Err(Error::config(format!(
+                "sim: device `{id}` has no {section} role, but the config has a [{section}] section"
+            )))
         };
         if cfg.master.is_some() && !roles.contains(Roles::MASTER) {
             return reject("master");
@@ -59,7 +71,9 @@ impl SimDevice {
         if cfg.fingertip.is_some() && !roles.contains(Roles::CUTANEOUS) {
             return reject("fingertip");
         }
-        let master = roles.contains(Roles::MASTER).then(|| MasterModel::new(cfg.master.clone().unwrap_or_default()));
+        let master = roles
+            .contains(Roles::MASTER)
+            .then(|| MasterModel::new(cfg.master.clone().unwrap_or_default()));
         let slave = match roles.contains(Roles::SLAVE) {
             true => {
                 let c: SlaveConfig = cfg.slave.clone().unwrap_or_default();
@@ -73,7 +87,12 @@ impl SimDevice {
             .then(|| FingertipModel::new(cfg.fingertip.clone().unwrap_or_default()));
 
         let mut caps = Capabilities::SIMULATED;
-        let mut limits = Limits { max_force: 0.0, max_velocity: 0.0, max_fingertip_force: 0.0, workspace: Aabb::centered(Vec3::ZERO) };
+        let mut limits = Limits {
+            max_force: 0.0,
+            max_velocity: 0.0,
+            max_fingertip_force: 0.0,
+            workspace: Aabb::centered(Vec3::ZERO),
+        };
         if let Some(m) = &master {
             caps |= Capabilities::FORCE_OUTPUT | Capabilities::BUTTONS;
             limits.max_force = m.cfg.max_force;
@@ -81,7 +100,9 @@ impl SimDevice {
             limits.workspace = m.cfg.workspace;
         }
         if let Some(s) = &slave {
-            caps |= Capabilities::POSITION_CONTROL | Capabilities::FORCE_CONTROL | Capabilities::FORCE_SENSOR;
+            caps |= Capabilities::POSITION_CONTROL
+                | Capabilities::FORCE_CONTROL
+                | Capabilities::FORCE_SENSOR;
             limits.max_force = s.cfg.max_force;
             limits.max_velocity = s.cfg.max_velocity;
             limits.workspace = s.cfg.workspace;
@@ -114,29 +135,54 @@ impl SimDevice {
 
     /// A master handle with its configuration.
     pub fn master(cfg: MasterConfig) -> Result<SimDevice> {
-        Self::open("master", &SimConfig { master: Some(cfg), ..SimConfig::default() })
+        Self::open(
+            "master",
+            &SimConfig {
+                master: Some(cfg),
+                ..SimConfig::default()
+            },
+        )
     }
 
     /// A slave tool with its configuration.
     pub fn slave(cfg: SlaveConfig) -> Result<SimDevice> {
-        Self::open("slave", &SimConfig { slave: Some(cfg), ..SimConfig::default() })
+        Self::open(
+            "slave",
+            &SimConfig {
+                slave: Some(cfg),
+                ..SimConfig::default()
+            },
+        )
     }
 
     /// A fingertip display with its configuration.
     pub fn fingertip(cfg: FingertipConfig) -> Result<SimDevice> {
-        Self::open("fingertip", &SimConfig { fingertip: Some(cfg), ..SimConfig::default() })
+        Self::open(
+            "fingertip",
+            &SimConfig {
+                fingertip: Some(cfg),
+                ..SimConfig::default()
+            },
+        )
     }
 
     /// Replaces the operator's hand on the master (a model that reacts to what it feels, say).
     pub fn with_operator(mut self, operator: Box<dyn Operator>) -> Result<SimDevice> {
-        let (m, _) = self.master.as_mut().ok_or_else(|| Error::Unsupported(format!("sim device {} has no master role", self.info.id)))?;
+        let (m, _) = self.master.as_mut().ok_or_else(|| {
+            Error::Unsupported(format!("sim device {} has no master role", self.info.id))
+        })?;
         m.operator = operator;
         Ok(self)
     }
 
     /// Replaces what the slave tool touches.
-    pub fn with_environment(mut self, environment: Box<dyn haptix::env::Environment>) -> Result<SimDevice> {
-        let (s, _) = self.slave.as_mut().ok_or_else(|| Error::Unsupported(format!("sim device {} has no slave role", self.info.id)))?;
+    pub fn with_environment(
+        mut self,
+        environment: Box<dyn haptix::env::Environment>,
+    ) -> Result<SimDevice> {
+        let (s, _) = self.slave.as_mut().ok_or_else(|| {
+            Error::Unsupported(format!("sim device {} has no slave role", self.info.id))
+        })?;
         s.environment = environment;
         Ok(self)
     }
@@ -145,7 +191,10 @@ impl SimDevice {
         match self.status {
             DeviceStatus::Running => Ok(()),
             DeviceStatus::Idle => Err(Error::NotStarted(self.info.id.clone())),
-            DeviceStatus::Faulted => Err(Error::Faulted { device: self.info.id.clone(), reason: "latched".into() }),
+            DeviceStatus::Faulted => Err(Error::Faulted {
+                device: self.info.id.clone(),
+                reason: "latched".into(),
+            }),
         }
     }
 }
@@ -157,7 +206,9 @@ impl Device for SimDevice {
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
         if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
-            return Err(Error::invalid(format!("servo rate must be finite and > 0 Hz, got {servo_rate_hz}")));
+            return Err(Error::invalid(format!(
+                "servo rate must be finite and > 0 Hz, got {servo_rate_hz}"
+            )));
         }
         self.dt = 1.0 / servo_rate_hz;
         if let Some((m, first)) = &mut self.master {
@@ -196,15 +247,27 @@ impl Device for SimDevice {
     }
 
     fn as_master(&mut self) -> Option<&mut dyn Master> {
-        if self.master.is_some() { Some(self) } else { None }
+        if self.master.is_some() {
+            Some(self)
+        } else {
+            None
+        }
     }
 
     fn as_slave(&mut self) -> Option<&mut dyn Slave> {
-        if self.slave.is_some() { Some(self) } else { None }
+        if self.slave.is_some() {
+            Some(self)
+        } else {
+            None
+        }
     }
 
     fn as_cutaneous(&mut self) -> Option<&mut dyn Cutaneous> {
-        if self.fingertip.is_some() { Some(self) } else { None }
+        if self.fingertip.is_some() {
+            Some(self)
+        } else {
+            None
+        }
     }
 }
 
@@ -219,14 +282,23 @@ impl Master for SimDevice {
         }
         self.running()?;
         let dt = self.dt;
-        let (m, first) = self.master.as_mut().ok_or_else(|| Error::Unsupported("no master role".into()))?;
+        let (m, first) = self
+            .master
+            .as_mut()
+            .ok_or_else(|| Error::Unsupported("no master role".into()))?;
         if !std::mem::take(first) {
             m.step(dt);
         }
         if let Some(c) = command {
             m.latch(c.force);
         }
-        Ok(MasterState { t: m.t, position: m.x, velocity: m.v, force: m.force, buttons: m.buttons() })
+        Ok(MasterState {
+            t: m.t,
+            position: m.x,
+            velocity: m.v,
+            force: m.force,
+            buttons: m.buttons(),
+        })
     }
 }
 
@@ -241,7 +313,10 @@ impl Slave for SimDevice {
         }
         self.running()?;
         let dt = self.dt;
-        let (s, first) = self.slave.as_mut().ok_or_else(|| Error::Unsupported("no slave role".into()))?;
+        let (s, first) = self
+            .slave
+            .as_mut()
+            .ok_or_else(|| Error::Unsupported("no slave role".into()))?;
         if !std::mem::take(first) {
             s.step(dt);
         }
@@ -254,7 +329,12 @@ impl Slave for SimDevice {
             }
             Some(SlaveCommand::Force(f)) => s.mode = SlaveMode::Force(*f),
         }
-        Ok(SlaveState { t: s.t, position: s.x, velocity: s.v, contact_force })
+        Ok(SlaveState {
+            t: s.t,
+            position: s.x,
+            velocity: s.v,
+            contact_force,
+        })
     }
 }
 
@@ -269,14 +349,21 @@ impl Cutaneous for SimDevice {
         }
         self.running()?;
         let dt = self.dt;
-        let (f, first) = self.fingertip.as_mut().ok_or_else(|| Error::Unsupported("no cutaneous role".into()))?;
+        let (f, first) = self
+            .fingertip
+            .as_mut()
+            .ok_or_else(|| Error::Unsupported("no cutaneous role".into()))?;
         if !std::mem::take(first) {
             f.step(dt);
         }
         if let Some(c) = command {
             f.target = f.limit(c.force);
         }
-        Ok(CutaneousState { t: f.t, force: f.measured(&mut self.rng), target: f.target })
+        Ok(CutaneousState {
+            t: f.t,
+            force: f.measured(&mut self.rng),
+            target: f.target,
+        })
     }
 }
 

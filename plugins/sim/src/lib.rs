@@ -18,7 +18,7 @@ mod device;
 mod models;
 
 pub use config::SimConfig;
-pub use device::{SimDevice, DEVICES};
+pub use device::{DEVICES, SimDevice};
 pub use models::Operator;
 
 /// The sim plugin: offers the devices of [`DEVICES`].
@@ -37,7 +37,11 @@ impl Plugin for SimPlugin {
     fn enumerate(&self) -> Result<Vec<DeviceDescriptor>> {
         Ok(DEVICES
             .iter()
-            .map(|&(id, name, roles)| DeviceDescriptor { id: id.to_owned(), name: name.to_owned(), roles })
+            .map(|&(id, name, roles)| DeviceDescriptor {
+                id: id.to_owned(),
+                name: name.to_owned(),
+                roles,
+            })
             .collect())
     }
 

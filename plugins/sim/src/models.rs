@@ -2,9 +2,9 @@
 //! is advanced over the last sample with the command held (zero-order hold), sampled, and then the new
 //! command is latched, as on hardware.
 
-use haptix::env::Environment;
-use haptix::units::{clamp_norm, Aabb};
 use haptix::Vec3;
+use haptix::env::Environment;
+use haptix::units::{Aabb, clamp_norm};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -28,7 +28,11 @@ impl Operator for OperatorConfig {
     fn hand_force(&mut self, t: f64, position: Vec3, velocity: Vec3, _device_force: Vec3) -> Vec3 {
         match self {
             OperatorConfig::None => Vec3::ZERO,
-            OperatorConfig::Hand { stiffness, damping, path } => {
+            OperatorConfig::Hand {
+                stiffness,
+                damping,
+                path,
+            } => {
                 let (x, v) = path.at(t);
                 *stiffness * (x - position) + *damping * (v - velocity)
             }
@@ -76,7 +80,14 @@ impl MasterModel {
     pub(crate) fn new(cfg: MasterConfig) -> Self {
         let operator = Box::new(cfg.operator.clone());
         let x = cfg.start;
-        MasterModel { cfg, operator, t: 0.0, x, v: Vec3::ZERO, force: Vec3::ZERO }
+        MasterModel {
+            cfg,
+            operator,
+            t: 0.0,
+            x,
+            v: Vec3::ZERO,
+            force: Vec3::ZERO,
+        }
     }
 
     pub(crate) fn reset(&mut self) {
@@ -116,6 +127,8 @@ impl MasterModel {
 pub(crate) enum SlaveMode {
     /// Position loop on (target, velocity feed-forward).
     Position(Vec3, Vec3),
+    /// Position loop holding the position latched when the hold began.
+    Hold(Vec3),
     /// Force (current) mode.
     Force(Vec3),
 }
@@ -141,7 +154,7 @@ impl SlaveModel {
             t: 0.0,
             x,
             v: Vec3::ZERO,
-            mode: SlaveMode::Position(x, Vec3::ZERO),
+            mode: SlaveMode::Hold(x),
             contact: Vec3::ZERO,
         }
     }
@@ -150,22 +163,25 @@ impl SlaveModel {
         self.t = 0.0;
         self.x = self.cfg.start;
         self.v = Vec3::ZERO;
-        self.mode = SlaveMode::Position(self.x, Vec3::ZERO);
+        self.mode = SlaveMode::Hold(self.x);
         self.contact = Vec3::ZERO;
         self.environment.reset();
     }
 
     fn drive_force(&self) -> Vec3 {
         let f = match self.mode {
-            SlaveMode::Position(target, feed_forward) => {
-                let wn = std::f64::consts::TAU * self.cfg.bandwidth;
-                let kp = self.cfg.mass * wn * wn;
-                let kd = 2.0 * self.cfg.damping_ratio * wn * self.cfg.mass;
-                kp * (target - self.x) + kd * (feed_forward - self.v)
-            }
+            SlaveMode::Position(target, feed_forward) => self.position_loop(target, feed_forward),
+            SlaveMode::Hold(target) => self.position_loop(target, Vec3::ZERO),
             SlaveMode::Force(f) => f,
         };
         clamp_norm(f, self.cfg.max_force)
+    }
+
+    fn position_loop(&self, target: Vec3, feed_forward: Vec3) -> Vec3 {
+        let wn = std::f64::consts::TAU * self.cfg.bandwidth;
+        let kp = self.cfg.mass * wn * wn;
+        let kd = 2.0 * self.cfg.damping_ratio * wn * self.cfg.mass;
+        kp * (target - self.x) + kd * (feed_forward - self.v)
     }
 
     pub(crate) fn step(&mut self, dt: f64) {
@@ -180,8 +196,12 @@ impl SlaveModel {
         }
     }
 
+    /// Holds the current position; a hold already in force keeps its position (repeated holds under
+    /// a load must not creep).
     pub(crate) fn hold(&mut self) {
-        self.mode = SlaveMode::Position(self.x, Vec3::ZERO);
+        if !matches!(self.mode, SlaveMode::Hold(_)) {
+            self.mode = SlaveMode::Hold(self.x);
+        }
     }
 
     pub(crate) fn measured_contact(&self, rng: &mut ChaCha8Rng) -> Vec3 {
@@ -201,7 +221,12 @@ pub(crate) struct FingertipModel {
 
 impl FingertipModel {
     pub(crate) fn new(cfg: FingertipConfig) -> Self {
-        FingertipModel { cfg, t: 0.0, rendered: Vec3::ZERO, target: Vec3::ZERO }
+        FingertipModel {
+            cfg,
+            t: 0.0,
+            rendered: Vec3::ZERO,
+            target: Vec3::ZERO,
+        }
     }
 
     pub(crate) fn reset(&mut self) {

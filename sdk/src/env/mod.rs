@@ -45,12 +45,21 @@ impl Wall {
     /// A wall through `point` with outward `normal` (normalised here).
     pub fn new(point: Vec3, normal: Vec3, stiffness: f64, damping: f64) -> crate::Result<Wall> {
         if !point.is_finite() || !normal.is_finite() || normal.length() < 1e-12 {
-            return Err(crate::Error::invalid("wall point and normal must be finite, normal non-zero"));
+            return Err(crate::Error::invalid(
+                "wall point and normal must be finite, normal non-zero",
+            ));
         }
         if !(stiffness.is_finite() && stiffness >= 0.0 && damping.is_finite() && damping >= 0.0) {
-            return Err(crate::Error::invalid("wall stiffness and damping must be finite and >= 0"));
+            return Err(crate::Error::invalid(
+                "wall stiffness and damping must be finite and >= 0",
+            ));
         }
-        Ok(Wall { point, normal: normal.normalize(), stiffness, damping })
+        Ok(Wall {
+            point,
+            normal: normal.normalize(),
+            stiffness,
+            damping,
+        })
     }
 }
 
@@ -74,7 +83,10 @@ mod tests {
     fn wall_pushes_out_and_never_pulls() {
         // Floor at z = 0, free space above.
         let mut w = Wall::new(Vec3::ZERO, Vec3::Z, 2000.0, 5.0).unwrap();
-        assert_eq!(w.step(1e-3, Vec3::new(0.0, 0.0, 0.01), Vec3::ZERO), Vec3::ZERO);
+        assert_eq!(
+            w.step(1e-3, Vec3::new(0.0, 0.0, 0.01), Vec3::ZERO),
+            Vec3::ZERO
+        );
         let f = w.step(1e-3, Vec3::new(0.0, 0.0, -0.002), Vec3::ZERO);
         assert!((f - Vec3::new(0.0, 0.0, 4.0)).length() < 1e-12);
         // Leaving fast: damping would pull; the wall clips at zero.

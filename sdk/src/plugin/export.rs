@@ -6,25 +6,25 @@
 //!
 //! Items here are public only because the macro expands in the plugin's crate; they are not an API.
 
-use std::ffi::{c_char, c_void, CStr, CString};
+use std::ffi::{CStr, CString, c_char, c_void};
 use std::fmt::Write as _;
-use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 use std::sync::Mutex;
 
 use crate::abi::{self, haptix_status, struct_size};
-use crate::device::{
-    CutaneousCommand, Device, DeviceStatus, MasterCommand, Roles, SlaveCommand,
-};
+use crate::device::{CutaneousCommand, Device, DeviceStatus, MasterCommand, Roles, SlaveCommand};
 use crate::error::Error;
 use crate::plugin::{ExportPlugin, Plugin};
 
 /// Exports a Rust [`ExportPlugin`](crate::plugin::ExportPlugin) as the `haptix_entry` symbol of the
 /// shared library being built (crate type `cdylib`).
 ///
-/// ```ignore
+/// ```text
 /// haptix::export_plugin!(my_crate::MyPlugin);
 /// ```
+///
+/// A complete, compiled example is in [the plugin guide](crate::guide::writing_a_plugin).
 ///
 /// Use it once, in the crate that is built as the plugin file; a crate linked into a program as a
 /// built-in should not invoke it (two `haptix_entry` symbols cannot be linked together).
@@ -64,6 +64,8 @@ pub trait Exported: 'static {
 #[derive(Debug)]
 pub struct PluginCell<P> {
     state: Mutex<Option<PluginState<P>>>,
+    /// The message of the last failed init, enumerate or open.
+    error: Mutex<String>,
 }
 
 #[derive(Debug)]
@@ -76,7 +78,10 @@ struct PluginState<P> {
 impl<P> PluginCell<P> {
     /// An empty cell.
     pub const fn new() -> Self {
-        PluginCell { state: Mutex::new(None) }
+        PluginCell {
+            state: Mutex::new(None),
+            error: Mutex::new(String::new()),
+        }
     }
 }
 
@@ -98,7 +103,28 @@ pub const fn entry<P: Exported>() -> abi::haptix_plugin_entry {
         enumerate: Some(enumerate::<P>),
         open: Some(open::<P>),
         get_extension: Some(get_extension::<P>),
+        last_error: Some(plugin_last_error::<P>),
     }
+}
+
+/// Records the message of a failed entry call and returns its status.
+fn entry_failed<P: Exported>(e: &Error) -> haptix_status {
+    let mut guard = P::cell().error.lock().unwrap_or_else(|e| e.into_inner());
+    guard.clear();
+    let _ = write!(guard, "{e}");
+    e.status()
+}
+
+unsafe extern "C" fn plugin_last_error<P: Exported>(
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> haptix_status {
+    catch_unwind(|| {
+        let guard = P::cell().error.lock().unwrap_or_else(|e| e.into_inner());
+        copy_message(guard.as_bytes(), buf, len, out_len)
+    })
+    .unwrap_or(abi::HAPTIX_STATUS_PANIC)
 }
 
 /// Reads an optional C string: NULL gives `Ok(None)`, bad UTF-8 an error.
@@ -111,7 +137,9 @@ unsafe fn opt_str<'a>(p: *const c_char) -> Result<Option<&'a str>, haptix_status
     }
     // SAFETY: non-NULL and NUL-terminated by the caller's contract.
     let s = unsafe { CStr::from_ptr(p) };
-    s.to_str().map(Some).map_err(|_| abi::HAPTIX_STATUS_INVALID_UTF8)
+    s.to_str()
+        .map(Some)
+        .map_err(|_| abi::HAPTIX_STATUS_INVALID_UTF8)
 }
 
 unsafe extern "C" fn init<P: Exported>(plugin_dir: *const c_char) -> haptix_status {
@@ -124,10 +152,13 @@ unsafe extern "C" fn init<P: Exported>(plugin_dir: *const c_char) -> haptix_stat
         match P::Plugin::init(dir.map(Path::new)) {
             Ok(plugin) => {
                 let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
-                *guard = Some(PluginState { plugin, descs: Vec::new() });
+                *guard = Some(PluginState {
+                    plugin,
+                    descs: Vec::new(),
+                });
                 abi::HAPTIX_STATUS_OK
             }
-            Err(e) => e.status(),
+            Err(e) => entry_failed::<P>(&e),
         }
     });
     r.unwrap_or(abi::HAPTIX_STATUS_PANIC)
@@ -155,7 +186,7 @@ unsafe extern "C" fn enumerate<P: Exported>(
         };
         let list = match state.plugin.enumerate() {
             Ok(l) => l,
-            Err(e) => return e.status(),
+            Err(e) => return entry_failed::<P>(&e),
         };
         let mut descs = Vec::with_capacity(list.len());
         for d in &list {
@@ -218,7 +249,7 @@ unsafe extern "C" fn open<P: Exported>(
                 unsafe { *out = handle };
                 abi::HAPTIX_STATUS_OK
             }
-            Err(e) => e.status(),
+            Err(e) => entry_failed::<P>(&e),
         }
     }));
     r.unwrap_or(abi::HAPTIX_STATUS_PANIC)
@@ -291,7 +322,13 @@ impl ExportedDevice {
         let info = device.info();
         let roles = info.roles;
         let c = |s: &str| CString::new(s.replace('\0', " ")).unwrap_or_default();
-        let strings = [c(&info.id), c(&info.name), c(&info.vendor), c(&info.model), c(&info.serial)];
+        let strings = [
+            c(&info.id),
+            c(&info.name),
+            c(&info.vendor),
+            c(&info.model),
+            c(&info.serial),
+        ];
         let role = |r: Roles| roles.contains(r);
         let vtable = abi::haptix_device_vtable {
             struct_size: struct_size::<abi::haptix_device_vtable>(),
@@ -302,12 +339,27 @@ impl ExportedDevice {
             close: Some(device_close),
             last_error: Some(device_last_error),
             get_extension: Some(device_get_extension),
-            master: if role(Roles::MASTER) { &MASTER_VTABLE } else { std::ptr::null() },
-            slave: if role(Roles::SLAVE) { &SLAVE_VTABLE } else { std::ptr::null() },
-            cutaneous: if role(Roles::CUTANEOUS) { &CUTANEOUS_VTABLE } else { std::ptr::null() },
+            master: if role(Roles::MASTER) {
+                &MASTER_VTABLE
+            } else {
+                std::ptr::null()
+            },
+            slave: if role(Roles::SLAVE) {
+                &SLAVE_VTABLE
+            } else {
+                std::ptr::null()
+            },
+            cutaneous: if role(Roles::CUTANEOUS) {
+                &CUTANEOUS_VTABLE
+            } else {
+                std::ptr::null()
+            },
         };
         let boxed = Box::new(ExportedDevice {
-            handle: abi::haptix_device { vtable: std::ptr::null(), data: std::ptr::null_mut() },
+            handle: abi::haptix_device {
+                vtable: std::ptr::null(),
+                data: std::ptr::null_mut(),
+            },
             vtable,
             device,
             strings,
@@ -332,7 +384,10 @@ impl ExportedDevice {
     }
 
     fn set_error(&mut self, e: &dyn std::fmt::Display) {
-        let mut w = FixedWriter { buf: &mut self.error, len: 0 };
+        let mut w = FixedWriter {
+            buf: &mut self.error,
+            len: 0,
+        };
         let _ = write!(w, "{e}");
         self.error_len = w.len;
     }
@@ -363,7 +418,8 @@ impl ExportedDevice {
     fn latch_panic(&mut self, during: &str) -> haptix_status {
         self.panicked = true;
         let device_id = self.strings[0].to_str().unwrap_or("?");
-        let msg = format!("device {device_id} panicked in {during}; latched faulted, output zeroed");
+        let msg =
+            format!("device {device_id} panicked in {during}; latched faulted, output zeroed");
         self.set_error(&msg);
         self.safe_state();
         let dev = &mut self.device;
@@ -382,11 +438,9 @@ impl ExportedDevice {
         if self.panicked {
             return abi::HAPTIX_STATUS_FAULTED;
         }
-        if let Some(c) = &command {
-            if let Err(e) = validate(c) {
-                self.safe_state();
-                return self.fail(&e);
-            }
+        if let Some(Err(e)) = command.as_ref().map(validate) {
+            self.safe_state();
+            return self.fail(&e);
         }
         let dev = &mut *self.device;
         match catch_unwind(AssertUnwindSafe(|| call(dev, command.as_ref()))) {
@@ -510,7 +564,10 @@ unsafe extern "C" fn device_info(
     }
 }
 
-unsafe extern "C" fn device_start(dev: *mut abi::haptix_device, servo_rate_hz: f64) -> haptix_status {
+unsafe extern "C" fn device_start(
+    dev: *mut abi::haptix_device,
+    servo_rate_hz: f64,
+) -> haptix_status {
     // SAFETY: the host passes a handle this plugin made.
     let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
         return abi::HAPTIX_STATUS_NULL_POINTER;
@@ -596,7 +653,11 @@ pub(crate) fn copy_message(
     // SAFETY: `out_len` is non-NULL.
     unsafe { *out_len = msg.len() };
     if len == 0 {
-        return if msg.is_empty() { abi::HAPTIX_STATUS_OK } else { abi::HAPTIX_STATUS_BUFFER_TOO_SMALL };
+        return if msg.is_empty() {
+            abi::HAPTIX_STATUS_OK
+        } else {
+            abi::HAPTIX_STATUS_BUFFER_TOO_SMALL
+        };
     }
     let n = msg.len().min(len - 1);
     // SAFETY: `buf` has room for `len` bytes and `n < len`.
@@ -604,7 +665,11 @@ pub(crate) fn copy_message(
         std::ptr::copy_nonoverlapping(msg.as_ptr(), buf.cast::<u8>(), n);
         *buf.add(n) = 0;
     }
-    if n < msg.len() { abi::HAPTIX_STATUS_BUFFER_TOO_SMALL } else { abi::HAPTIX_STATUS_OK }
+    if n < msg.len() {
+        abi::HAPTIX_STATUS_BUFFER_TOO_SMALL
+    } else {
+        abi::HAPTIX_STATUS_OK
+    }
 }
 
 unsafe extern "C" fn device_get_extension(
@@ -619,6 +684,8 @@ unsafe extern "C" fn device_get_extension(
     let Ok(Some(id)) = (unsafe { opt_str(id) }) else {
         return std::ptr::null();
     };
-    catch_unwind(AssertUnwindSafe(|| d.device.extension(id).map_or(std::ptr::null(), |e| e.0)))
-        .unwrap_or(std::ptr::null())
+    catch_unwind(AssertUnwindSafe(|| {
+        d.device.extension(id).map_or(std::ptr::null(), |e| e.0)
+    }))
+    .unwrap_or(std::ptr::null())
 }

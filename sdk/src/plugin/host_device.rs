@@ -35,9 +35,16 @@ struct Table {
     status: unsafe extern "C" fn(*mut abi::haptix_device) -> u32,
     close: unsafe extern "C" fn(*mut abi::haptix_device),
     last_error: Option<
-        unsafe extern "C" fn(*mut abi::haptix_device, *mut c_char, usize, *mut usize) -> abi::haptix_status,
+        unsafe extern "C" fn(
+            *mut abi::haptix_device,
+            *mut c_char,
+            usize,
+            *mut usize,
+        ) -> abi::haptix_status,
     >,
-    get_extension: Option<unsafe extern "C" fn(*mut abi::haptix_device, *const c_char) -> *const std::ffi::c_void>,
+    get_extension: Option<
+        unsafe extern "C" fn(*mut abi::haptix_device, *const c_char) -> *const std::ffi::c_void,
+    >,
     master: Option<MasterExchange>,
     slave: Option<SlaveExchange>,
     cutaneous: Option<CutaneousExchange>,
@@ -99,7 +106,9 @@ impl PluginDevice {
         let size = unsafe { (*vt_ptr).struct_size };
         let need = struct_size::<abi::haptix_device_vtable>();
         if size < need {
-            return Err(refuse(format!("device vtable struct_size is {size}, needs at least {need}")));
+            return Err(refuse(format!(
+                "device vtable struct_size is {size}, needs at least {need}"
+            )));
         }
         // SAFETY: at least as large as our table (checked).
         let vt = unsafe { *vt_ptr };
@@ -111,14 +120,20 @@ impl PluginDevice {
             unsafe { close(handle) };
             Err(refuse(reason))
         };
-        let (Some(info_fn), Some(start), Some(stop), Some(status)) = (vt.info, vt.start, vt.stop, vt.status)
+        let (Some(info_fn), Some(start), Some(stop), Some(status)) =
+            (vt.info, vt.start, vt.stop, vt.status)
         else {
-            let missing = [("info", vt.info.is_none()), ("start", vt.start.is_none()), ("stop", vt.stop.is_none()), ("status", vt.status.is_none())]
-                .iter()
-                .filter(|(_, m)| *m)
-                .map(|(n, _)| *n)
-                .collect::<Vec<_>>()
-                .join(", ");
+            let missing = [
+                ("info", vt.info.is_none()),
+                ("start", vt.start.is_none()),
+                ("stop", vt.stop.is_none()),
+                ("status", vt.status.is_none()),
+            ]
+            .iter()
+            .filter(|(_, m)| *m)
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+            .join(", ");
             return fail(format!("required device function(s) NULL: {missing}"));
         };
         macro_rules! role {
@@ -162,12 +177,19 @@ impl PluginDevice {
             return fail(format!("info failed (status {s})"));
         }
         let roles = Roles::from_bits_truncate(raw.roles);
-        let tables = [(Roles::MASTER, master.is_some()), (Roles::SLAVE, slave.is_some()), (Roles::CUTANEOUS, cutaneous.is_some())];
+        let tables = [
+            (Roles::MASTER, master.is_some()),
+            (Roles::SLAVE, slave.is_some()),
+            (Roles::CUTANEOUS, cutaneous.is_some()),
+        ];
         for (role, has_table) in tables {
             if roles.contains(role) != has_table {
                 return fail(format!(
                     "roles {:?} disagree with the role tables present (master {}, slave {}, cutaneous {})",
-                    roles.names(), master.is_some(), slave.is_some(), cutaneous.is_some()
+                    roles.names(),
+                    master.is_some(),
+                    slave.is_some(),
+                    cutaneous.is_some()
                 ));
             }
         }
@@ -235,24 +257,40 @@ impl PluginDevice {
             return Ok(());
         };
         let detail = self.last_error();
-        let message = if detail.is_empty() { kind.describe().to_owned() } else { detail };
+        let message = if detail.is_empty() {
+            kind.describe().to_owned()
+        } else {
+            detail
+        };
         let id = self.info.id.clone();
         match kind {
             ErrorKind::Panic => {
                 self.latched = Some(message.clone());
-                Err(Error::Panic(format!("plugin {} device {id} during {what}: {message}", self.lib.path.display())))
+                Err(Error::Panic(format!(
+                    "plugin {} device {id} during {what}: {message}",
+                    self.lib.path.display()
+                )))
             }
             ErrorKind::Faulted => {
                 self.latched = Some(message.clone());
-                Err(Error::Faulted { device: id, reason: message })
+                Err(Error::Faulted {
+                    device: id,
+                    reason: message,
+                })
             }
             ErrorKind::NotStarted => Err(Error::NotStarted(id)),
-            _ => Err(Error::Status { kind, message: format!("device {id}: {what}: {message}") }),
+            _ => Err(Error::Status {
+                kind,
+                message: format!("device {id}: {what}: {message}"),
+            }),
         }
     }
 
     fn latched_error(&self) -> Option<Error> {
-        self.latched.as_ref().map(|reason| Error::Faulted { device: self.info.id.clone(), reason: reason.clone() })
+        self.latched.as_ref().map(|reason| Error::Faulted {
+            device: self.info.id.clone(),
+            reason: reason.clone(),
+        })
     }
 
     /// Sends every role's safe command, ignoring the result.
@@ -280,14 +318,19 @@ impl PluginDevice {
     /// The shared path of every role's exchange: latch, NaN rejection, one crossing, status check.
     fn exchange_with<C: Copy, A, S: Default>(
         &mut self,
-        f: Option<unsafe extern "C" fn(*mut abi::haptix_device, *const A, *mut S) -> abi::haptix_status>,
+        f: Option<
+            unsafe extern "C" fn(*mut abi::haptix_device, *const A, *mut S) -> abi::haptix_status,
+        >,
         role: &str,
         command: Option<&C>,
         validate: fn(&C) -> Result<()>,
         to_abi: fn(C) -> A,
     ) -> Result<S> {
         let Some(f) = f else {
-            return Err(Error::Unsupported(format!("device {} has no {role} role", self.info.id)));
+            return Err(Error::Unsupported(format!(
+                "device {} has no {role} role",
+                self.info.id
+            )));
         };
         if let Some(e) = self.latched_error() {
             return Err(e);
@@ -319,7 +362,9 @@ impl Device for PluginDevice {
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
         if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
-            return Err(Error::invalid(format!("servo rate must be finite and > 0 Hz, got {servo_rate_hz}")));
+            return Err(Error::invalid(format!(
+                "servo rate must be finite and > 0 Hz, got {servo_rate_hz}"
+            )));
         }
         // SAFETY: the plugin's checked start, a live handle.
         let s = unsafe { (self.table.start)(self.handle, servo_rate_hz) };
@@ -372,21 +417,30 @@ impl Device for PluginDevice {
 impl Master for PluginDevice {
     fn exchange(&mut self, command: Option<&MasterCommand>) -> Result<MasterState> {
         let f = self.table.master;
-        self.exchange_with(f, "master", command, MasterCommand::validate, Into::into).map(Into::into)
+        self.exchange_with(f, "master", command, MasterCommand::validate, Into::into)
+            .map(Into::into)
     }
 }
 
 impl Slave for PluginDevice {
     fn exchange(&mut self, command: Option<&SlaveCommand>) -> Result<SlaveState> {
         let f = self.table.slave;
-        self.exchange_with(f, "slave", command, SlaveCommand::validate, Into::into).map(Into::into)
+        self.exchange_with(f, "slave", command, SlaveCommand::validate, Into::into)
+            .map(Into::into)
     }
 }
 
 impl Cutaneous for PluginDevice {
     fn exchange(&mut self, command: Option<&CutaneousCommand>) -> Result<CutaneousState> {
         let f = self.table.cutaneous;
-        self.exchange_with(f, "cutaneous", command, CutaneousCommand::validate, Into::into).map(Into::into)
+        self.exchange_with(
+            f,
+            "cutaneous",
+            command,
+            CutaneousCommand::validate,
+            Into::into,
+        )
+        .map(Into::into)
     }
 }
 

@@ -37,7 +37,10 @@ pub struct LoadedPlugin {
 }
 
 fn refuse(path: &Path, reason: impl Into<String>) -> Error {
-    Error::PluginRefused { path: path.to_path_buf(), reason: reason.into() }
+    Error::PluginRefused {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
 }
 
 /// Reads a plugin-owned string field; NULL or bad UTF-8 is a refusal.
@@ -104,7 +107,10 @@ impl LoadedPlugin {
         if size < need {
             return Err(refuse(
                 path,
-                format!("`haptix_entry.struct_size` is {size}, ABI {}.{} needs at least {need}", host.major, host.minor),
+                format!(
+                    "`haptix_entry.struct_size` is {size}, ABI {}.{} needs at least {need}",
+                    host.major, host.minor
+                ),
             ));
         }
         // SAFETY: the struct is at least as large as ours (checked), so every field can be read.
@@ -116,22 +122,38 @@ impl LoadedPlugin {
             ("open", entry.open.is_some()),
         ];
         if let Some((name, _)) = required.iter().find(|(_, present)| !present) {
-            return Err(refuse(path, format!("required function `haptix_entry.{name}` is NULL")));
+            return Err(refuse(
+                path,
+                format!("required function `haptix_entry.{name}` is NULL"),
+            ));
         }
         // SAFETY: static strings of the plugin, by the ABI.
         let name = unsafe { plugin_str(path, "name", entry.name) }?;
         // SAFETY: as above.
         let version_str = unsafe { plugin_str(path, "version", entry.version) }?;
-        let dir = path.parent().map(|d| d.to_string_lossy().into_owned()).unwrap_or_default();
+        let dir = path
+            .parent()
+            .map(|d| d.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let dir = CString::new(dir).map_err(|_| refuse(path, "plugin folder contains NUL"))?;
         let init = entry.init.ok_or_else(|| refuse(path, "init is NULL"))?;
         // SAFETY: `init` checked non-NULL; `dir` is a valid C string for the call.
         let status = unsafe { init(dir.as_ptr()) };
         if let Some(kind) = ErrorKind::from_status(status) {
-            return Err(refuse(path, format!("`init` failed: {} (status {status})", kind.describe())));
+            let detail = entry_message(&entry).unwrap_or_else(|| kind.describe().to_owned());
+            return Err(refuse(
+                path,
+                format!("`init` failed: {detail} (status {status})"),
+            ));
         }
         Ok(LoadedPlugin {
-            lib: Arc::new(Library { path: path.to_path_buf(), entry, name, version: version_str, _lib: lib }),
+            lib: Arc::new(Library {
+                path: path.to_path_buf(),
+                entry,
+                name,
+                version: version_str,
+                _lib: lib,
+            }),
         })
     }
 
@@ -165,7 +187,11 @@ impl Plugin for LoadedPlugin {
     }
 
     fn enumerate(&self) -> Result<Vec<DeviceDescriptor>> {
-        let enumerate = self.lib.entry.enumerate.ok_or_else(|| Error::Unsupported("enumerate".into()))?;
+        let enumerate = self
+            .lib
+            .entry
+            .enumerate
+            .ok_or_else(|| Error::Unsupported("enumerate".into()))?;
         let mut count = 0usize;
         // SAFETY: capacity 0 with a NULL buffer asks for the count only.
         let status = unsafe { enumerate(std::ptr::null_mut(), 0, &mut count) };
@@ -175,7 +201,11 @@ impl Plugin for LoadedPlugin {
         // The list may grow between the two calls; retry a few times with the new count.
         for _ in 0..4 {
             let mut descs = vec![
-                abi::haptix_device_desc { id: std::ptr::null(), name: std::ptr::null(), roles: 0 };
+                abi::haptix_device_desc {
+                    id: std::ptr::null(),
+                    name: std::ptr::null(),
+                    roles: 0
+                };
                 count
             ];
             let mut len = 0usize;
@@ -194,7 +224,11 @@ impl Plugin for LoadedPlugin {
                 let id = unsafe { plugin_str(&self.lib.path, "enumerate id", d.id) }?;
                 // SAFETY: as above.
                 let name = unsafe { plugin_str(&self.lib.path, "enumerate name", d.name) }?;
-                out.push(DeviceDescriptor { id, name, roles: Roles::from_bits_truncate(d.roles) });
+                out.push(DeviceDescriptor {
+                    id,
+                    name,
+                    roles: Roles::from_bits_truncate(d.roles),
+                });
             }
             return Ok(out);
         }
@@ -202,7 +236,11 @@ impl Plugin for LoadedPlugin {
     }
 
     fn open(&self, device_id: &str, config: &str) -> Result<Box<dyn Device>> {
-        let open = self.lib.entry.open.ok_or_else(|| Error::Unsupported("open".into()))?;
+        let open = self
+            .lib
+            .entry
+            .open
+            .ok_or_else(|| Error::Unsupported("open".into()))?;
         let id = CString::new(device_id).map_err(|_| Error::invalid("device id contains NUL"))?;
         let cfg = CString::new(config).map_err(|_| Error::invalid("config contains NUL"))?;
         let mut handle: *mut abi::haptix_device = std::ptr::null_mut();
@@ -214,7 +252,10 @@ impl Plugin for LoadedPlugin {
         if handle.is_null() {
             return Err(Error::Device {
                 device: device_id.to_owned(),
-                message: format!("plugin {} returned OK from open but no device", self.lib.path.display()),
+                message: format!(
+                    "plugin {} returned OK from open but no device",
+                    self.lib.path.display()
+                ),
             });
         }
         // SAFETY: a fresh handle from the plugin's `open`, owned by the wrapper from now on.
@@ -223,12 +264,30 @@ impl Plugin for LoadedPlugin {
     }
 }
 
+/// The plugin's message for its last failed entry call, when it gives one.
+fn entry_message(entry: &abi::haptix_plugin_entry) -> Option<String> {
+    let f = entry.last_error?;
+    let mut buf = [0u8; 1024];
+    let mut len = 0usize;
+    // SAFETY: the plugin's function with a buffer of the stated size.
+    let s = unsafe { f(buf.as_mut_ptr().cast(), buf.len(), &mut len) };
+    if (s != abi::HAPTIX_STATUS_OK && s != abi::HAPTIX_STATUS_BUFFER_TOO_SMALL) || len == 0 {
+        return None;
+    }
+    Some(String::from_utf8_lossy(&buf[..len.min(buf.len() - 1)]).into_owned())
+}
+
 impl LoadedPlugin {
     fn status_error(&self, what: &str, status: abi::haptix_status) -> Error {
         let kind = ErrorKind::from_status(status).unwrap_or(ErrorKind::Device);
+        let detail = entry_message(&self.lib.entry).unwrap_or_else(|| kind.describe().to_owned());
         Error::Status {
             kind,
-            message: format!("plugin {} ({}): {what} failed (status {status})", self.lib.name, self.lib.path.display()),
+            message: format!(
+                "plugin {} ({}): {what}: {detail} (status {status})",
+                self.lib.name,
+                self.lib.path.display()
+            ),
         }
     }
 }

@@ -16,7 +16,7 @@ mod registry;
 
 pub use host_device::PluginDevice;
 pub use loader::LoadedPlugin;
-pub use registry::{PluginEntry, PluginSource, Refusal, Registry, PLUGIN_PATH_VAR};
+pub use registry::{PLUGIN_PATH_VAR, PluginEntry, PluginSource, Refusal, Registry};
 
 /// One device a plugin can open.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -30,7 +30,10 @@ pub struct DeviceDescriptor {
     pub roles: Roles,
 }
 
-fn serialize_roles<S: serde::Serializer>(roles: &Roles, s: S) -> std::result::Result<S::Ok, S::Error> {
+fn serialize_roles<S: serde::Serializer>(
+    roles: &Roles,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
     use serde::ser::SerializeSeq;
     let names = roles.names();
     let mut seq = s.serialize_seq(Some(names.len()))?;

@@ -81,7 +81,10 @@ impl Registry {
 
     /// Adds a plugin linked into the program.
     pub fn register_builtin(&mut self, plugin: impl Plugin + 'static) -> &mut Self {
-        self.plugins.push(PluginEntry { plugin: Arc::new(plugin), source: PluginSource::BuiltIn });
+        self.plugins.push(PluginEntry {
+            plugin: Arc::new(plugin),
+            source: PluginSource::BuiltIn,
+        });
         self
     }
 
@@ -91,7 +94,10 @@ impl Registry {
         if let Some(var) = std::env::var_os(PLUGIN_PATH_VAR) {
             out.extend(std::env::split_paths(&var).filter(|p| !p.as_os_str().is_empty()));
         }
-        if let Some(dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+        if let Some(dir) = std::env::current_exe()
+            .ok()
+            .and_then(|e| e.parent().map(Path::to_path_buf))
+        {
             out.push(dir);
         }
         out.push(PathBuf::from("/usr/local/lib/haptix/plugins"));
@@ -111,7 +117,9 @@ impl Registry {
             if entry.is_file() && explicit.contains(&entry) {
                 self.try_load(&entry);
             } else if entry.is_dir() {
-                let Ok(dir) = std::fs::read_dir(&entry) else { continue };
+                let Ok(dir) = std::fs::read_dir(&entry) else {
+                    continue;
+                };
                 let mut files: Vec<PathBuf> = dir
                     .filter_map(|e| e.ok().map(|e| e.path()))
                     .filter(|p| p.is_file() && is_plugin_file_name(p))
@@ -135,7 +143,10 @@ impl Registry {
                 plugin: Arc::new(p),
                 source: PluginSource::File(path.to_path_buf()),
             }),
-            Err(error) => self.refused.push(Refusal { path: path.to_path_buf(), error }),
+            Err(error) => self.refused.push(Refusal {
+                path: path.to_path_buf(),
+                error,
+            }),
         }
     }
 
@@ -143,8 +154,12 @@ impl Registry {
     pub fn load_file(&mut self, path: impl AsRef<Path>) -> Result<&PluginEntry> {
         let path = path.as_ref();
         let plugin = LoadedPlugin::load(path)?;
-        self.seen.insert(path.canonicalize().unwrap_or_else(|_| path.to_path_buf()));
-        self.plugins.push(PluginEntry { plugin: Arc::new(plugin), source: PluginSource::File(path.to_path_buf()) });
+        self.seen
+            .insert(path.canonicalize().unwrap_or_else(|_| path.to_path_buf()));
+        self.plugins.push(PluginEntry {
+            plugin: Arc::new(plugin),
+            source: PluginSource::File(path.to_path_buf()),
+        });
         Ok(self.plugins.last().expect("just pushed"))
     }
 
@@ -180,8 +195,12 @@ mod tests {
     #[test]
     fn plugin_file_names() {
         let ext = DYLIB_EXTENSION;
-        assert!(is_plugin_file_name(Path::new(&format!("/x/libhaptix_sim_plugin.{ext}"))));
-        assert!(is_plugin_file_name(Path::new(&format!("my-glove-plugin.{ext}"))));
+        assert!(is_plugin_file_name(Path::new(&format!(
+            "/x/libhaptix_sim_plugin.{ext}"
+        ))));
+        assert!(is_plugin_file_name(Path::new(&format!(
+            "my-glove-plugin.{ext}"
+        ))));
         assert!(!is_plugin_file_name(Path::new(&format!("libhaptix.{ext}"))));
         assert!(!is_plugin_file_name(Path::new("libhaptix_sim_plugin.rlib")));
     }
