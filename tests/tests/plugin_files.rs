@@ -281,3 +281,14 @@ fn bad_input_through_the_abi_gives_clear_errors() {
     d.stop().unwrap();
     assert_eq!(d.status(), DeviceStatus::Idle);
 }
+
+#[test]
+fn loading_a_file_twice_shares_one_instance() {
+    let a = LoadedPlugin::load(sim_plugin()).unwrap();
+    let b = LoadedPlugin::load(sim_plugin()).unwrap();
+    drop(a);
+    // Dropping one handle must not deinitialise the plugin under the other.
+    let mut d = b.open("fingertip", "").unwrap();
+    d.start(1000.0).unwrap();
+    assert!(cutaneous_of(d.as_mut()).unwrap().read_contact().is_ok());
+}

@@ -63,9 +63,17 @@ pub trait Exported: 'static {
 /// Holds a plugin instance between `init` and `deinit`, and the strings it handed out.
 #[derive(Debug)]
 pub struct PluginCell<P> {
-    state: Mutex<Option<PluginState<P>>>,
+    state: Mutex<Instances<P>>,
     /// The message of the last failed init, enumerate or open.
     error: Mutex<String>,
+}
+
+/// The instance and how many hosts initialised it: each `init` is matched by a `deinit`, and the
+/// instance lives until the last one (two hosts in one process may load the same file).
+#[derive(Debug)]
+struct Instances<P> {
+    plugin: Option<PluginState<P>>,
+    count: usize,
 }
 
 #[derive(Debug)]
@@ -79,7 +87,10 @@ impl<P> PluginCell<P> {
     /// An empty cell.
     pub const fn new() -> Self {
         PluginCell {
-            state: Mutex::new(None),
+            state: Mutex::new(Instances {
+                plugin: None,
+                count: 0,
+            }),
             error: Mutex::new(String::new()),
         }
     }
@@ -149,13 +160,18 @@ unsafe extern "C" fn init<P: Exported>(plugin_dir: *const c_char) -> haptix_stat
             Ok(d) => d,
             Err(s) => return s,
         };
+        let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
+        if guard.plugin.is_some() {
+            guard.count += 1;
+            return abi::HAPTIX_STATUS_OK;
+        }
         match P::Plugin::init(dir.map(Path::new)) {
             Ok(plugin) => {
-                let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
-                *guard = Some(PluginState {
+                guard.plugin = Some(PluginState {
                     plugin,
                     descs: Vec::new(),
                 });
+                guard.count = 1;
                 abi::HAPTIX_STATUS_OK
             }
             Err(e) => entry_failed::<P>(&e),
@@ -167,7 +183,10 @@ unsafe extern "C" fn init<P: Exported>(plugin_dir: *const c_char) -> haptix_stat
 unsafe extern "C" fn deinit<P: Exported>() {
     let _ = catch_unwind(|| {
         let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
-        *guard = None;
+        guard.count = guard.count.saturating_sub(1);
+        if guard.count == 0 {
+            guard.plugin = None;
+        }
     });
 }
 
@@ -181,7 +200,7 @@ unsafe extern "C" fn enumerate<P: Exported>(
     }
     let r = catch_unwind(AssertUnwindSafe(|| {
         let mut guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
-        let Some(state) = guard.as_mut() else {
+        let Some(state) = guard.plugin.as_mut() else {
             return abi::HAPTIX_STATUS_NOT_STARTED;
         };
         let list = match state.plugin.enumerate() {
@@ -239,7 +258,7 @@ unsafe extern "C" fn open<P: Exported>(
             Err(s) => return s,
         };
         let guard = P::cell().state.lock().unwrap_or_else(|e| e.into_inner());
-        let Some(state) = guard.as_ref() else {
+        let Some(state) = guard.plugin.as_ref() else {
             return abi::HAPTIX_STATUS_NOT_STARTED;
         };
         match state.plugin.open(id, config) {

@@ -1,8 +1,9 @@
 //! Loading a plugin file: every check of the ABI before any call, and a clear refusal otherwise.
 
+use std::collections::BTreeMap;
 use std::ffi::{CStr, CString, c_char};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, Weak};
 
 use crate::abi::{self, struct_size};
 use crate::device::{Device, Roles};
@@ -29,6 +30,9 @@ impl Drop for Library {
         }
     }
 }
+
+/// Every plugin file loaded in this process, by canonical path.
+static LOADED: Mutex<BTreeMap<PathBuf, Weak<Library>>> = Mutex::new(BTreeMap::new());
 
 /// A plugin loaded from a shared-library file.
 #[derive(Debug, Clone)]
@@ -64,11 +68,28 @@ impl LoadedPlugin {
     /// Refusals (all [`ErrorKind::PluginRefused`], each naming the file): not a shared library; no
     /// `haptix_entry` symbol; ABI major differs from the host's; ABI minor newer than the host's;
     /// `struct_size` too small; a required function pointer NULL; `init` failed.
+    ///
+    /// A file is loaded (and its `init` called) once per process: loading it again while it is loaded
+    /// returns the same plugin, so one registry dropping it never deinitialises it under another.
     pub fn load(path: impl AsRef<Path>) -> Result<LoadedPlugin> {
         let path = path.as_ref();
         if !path.is_file() {
             return Err(refuse(path, "no such file"));
         }
+        let key = path
+            .canonicalize()
+            .map_err(|e| refuse(path, format!("cannot resolve path: {e}")))?;
+        let mut loaded = LOADED.lock().unwrap_or_else(|e| e.into_inner());
+        loaded.retain(|_, lib| lib.strong_count() > 0);
+        if let Some(lib) = loaded.get(&key).and_then(Weak::upgrade) {
+            return Ok(LoadedPlugin { lib });
+        }
+        let plugin = Self::load_new(path)?;
+        loaded.insert(key, Arc::downgrade(&plugin.lib));
+        Ok(plugin)
+    }
+
+    fn load_new(path: &Path) -> Result<LoadedPlugin> {
         // SAFETY: loading a library runs its initialisers; a plugin file is trusted code by
         // definition (it is on the plugin path the user chose).
         let lib = unsafe { libloading::Library::new(path) }
