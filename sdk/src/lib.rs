@@ -28,11 +28,15 @@
 //! device plugin in Rust or C ([`guide::writing_a_plugin`]).
 
 pub mod abi;
+pub mod channel;
 pub mod device;
 pub mod env;
 pub mod error;
 pub mod frame;
 pub mod plugin;
+pub mod record;
+pub mod render;
+pub mod servo;
 pub mod units;
 
 pub use device::{

@@ -1,0 +1,601 @@
+//! MCAP recordings, for Foxglove: JSON messages with a JSON Schema, one channel per side.
+//!
+//! - Topics [`TOPIC_MASTER`] (`/haptix/master`) and [`TOPIC_SLAVE`] (`/haptix/slave`), message
+//!   encoding `json`, schema `haptix.TickRecord` in encoding `jsonschema` (see [`SCHEMA_NAME`]).
+//! - Each message is one [`TickRecord`] as a JSON object with its field names (`side`, `tick`,
+//!   `t`, `position`, ..., `compute_time`); vectors are `{"x": .., "y": .., "z": ..}`, `aux` an
+//!   array of four numbers. All SI.
+//! - `log_time` and `publish_time` are `t` in nanoseconds (rounded; a negative or NaN `t` gives 0);
+//!   `sequence` is `tick` modulo 2³² (MCAP's field is 32 bits; the JSON `tick` is exact).
+//! - Numbers are JSON's shortest round-trip form, so they read back bit for bit (`-0.0` included);
+//!   JSON has no NaN or infinity, so those are the strings `"NaN"`, `"inf"` and `"-inf"`.
+//! - Chunks are uncompressed (no C compression library is built), and each
+//!   [`RecordSink::flush`] ends one, so a file cut short by a crash is readable up to its last flush.
+//!
+//! [`read_mcap`] reads a finished file strictly. A file that was never finished (no footer: the
+//! process died) is read up to the first chunk that is incomplete, and everything before it is
+//! returned.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom};
+use std::path::Path;
+
+use ::mcap::records::MessageHeader;
+use ::mcap::sans_io::LinearReaderOptions;
+use ::mcap::{McapError, WriteOptions, Writer};
+use serde::de::{self, Deserializer, Visitor};
+use serde::ser::Serializer;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use super::{RecordSink, Side, TickRecord, side_from_name};
+use crate::error::{Error, Result};
+use crate::units::Vec3;
+
+/// The topic of the master side's records.
+pub const TOPIC_MASTER: &str = "/haptix/master";
+/// The topic of the slave side's records.
+pub const TOPIC_SLAVE: &str = "/haptix/slave";
+/// The name of the records' JSON Schema.
+pub const SCHEMA_NAME: &str = "haptix.TickRecord";
+
+/// A [`RecordSink`] that writes an MCAP file (see the [module docs](self)).
+pub struct McapSink {
+    writer: Writer<BufWriter<File>>,
+    master: u16,
+    slave: u16,
+    /// The JSON of the message being written, reused so that writing does not allocate per record.
+    data: Vec<u8>,
+}
+
+impl std::fmt::Debug for McapSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("McapSink")
+            .field("master", &self.master)
+            .field("slave", &self.slave)
+            .finish_non_exhaustive()
+    }
+}
+
+impl McapSink {
+    /// Creates (or truncates) `path` and writes the header, schema and both channels, flushed at
+    /// once so that even an empty recording reads back.
+    pub fn create(path: impl AsRef<Path>) -> Result<McapSink> {
+        let path = path.as_ref();
+        let err = |e| mcap_error(path, e);
+        let file = BufWriter::new(File::create(path)?);
+        let mut writer = WriteOptions::new()
+            // Explicit: another crate enabling mcap's default features must not turn on zstd here.
+            .compression(None)
+            .library(format!("haptix {}", crate::VERSION))
+            .create(file)
+            .map_err(err)?;
+        let schema = serde_json::to_vec(&schema()).map_err(|e| Error::invalid(e.to_string()))?;
+        let schema_id = writer
+            .add_schema(SCHEMA_NAME, "jsonschema", &schema)
+            .map_err(err)?;
+        let no_metadata = BTreeMap::new();
+        let master = writer
+            .add_channel(schema_id, TOPIC_MASTER, "json", &no_metadata)
+            .map_err(err)?;
+        let slave = writer
+            .add_channel(schema_id, TOPIC_SLAVE, "json", &no_metadata)
+            .map_err(err)?;
+        writer.flush().map_err(err)?;
+        Ok(McapSink {
+            writer,
+            master,
+            slave,
+            data: Vec::with_capacity(2048),
+        })
+    }
+}
+
+impl RecordSink for McapSink {
+    fn write(&mut self, r: &TickRecord) -> Result<()> {
+        self.data.clear();
+        serde_json::to_writer(&mut self.data, &Message::from(r))
+            .map_err(|e| Error::invalid(format!("MCAP: cannot encode a record: {e}")))?;
+        let header = MessageHeader {
+            channel_id: match r.side {
+                Side::Master => self.master,
+                Side::Slave => self.slave,
+            },
+            // Truncation intended: the field is 32 bits and the JSON keeps the full tick.
+            sequence: r.tick as u32,
+            log_time: nanos(r.t),
+            publish_time: nanos(r.t),
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.data)
+            .map_err(|e| mcap_error(Path::new("MCAP sink"), e))
+    }
+
+    /// Ends the current chunk and hands it to the operating system: it survives a crash of the
+    /// process (not a power loss; [`RecordSink::finish`] also syncs to disk).
+    fn flush(&mut self) -> Result<()> {
+        self.writer
+            .flush()
+            .map_err(|e| mcap_error(Path::new("MCAP sink"), e))
+    }
+
+    fn finish(self: Box<Self>) -> Result<()> {
+        let McapSink { mut writer, .. } = *self;
+        let err = |e| mcap_error(Path::new("MCAP sink"), e);
+        writer.finish().map_err(err)?;
+        let file = writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| e.into_error())?;
+        file.sync_all()?;
+        Ok(())
+    }
+}
+
+/// `t` (s) as MCAP nanoseconds; `as` saturates, so a negative or NaN time gives 0.
+fn nanos(t: f64) -> u64 {
+    (t * 1e9).round() as u64
+}
+
+/// Reads an MCAP recording back: every message of the two haptix topics, ordered by log time
+/// (records of equal time, such as both sides of a tick, stay in the order written). Other topics
+/// are skipped.
+///
+/// A finished file must be intact. A file that was never finished (the process died) yields every
+/// record up to its last complete chunk, that is up to the last [`RecordSink::flush`] at least.
+/// Fails with [`Error::InvalidArgument`] for a file that is not an MCAP file or has a malformed
+/// message, or [`Error::Io`].
+pub fn read_mcap(path: impl AsRef<Path>) -> Result<Vec<TickRecord>> {
+    let path = path.as_ref();
+    let mut file = File::open(path)?;
+    let len = file.metadata()?.len();
+    if !has_magic(&mut file, SeekFrom::Start(0))? {
+        return Err(Error::invalid(format!(
+            "{}: not an MCAP file (no MCAP magic at the start)",
+            path.display()
+        )));
+    }
+    let finished = has_magic(&mut file, SeekFrom::End(-8))?;
+    file.seek(SeekFrom::Start(0))?;
+
+    let options = LinearReaderOptions::default()
+        .with_skip_end_magic(!finished)
+        // A chunk gives messages only once it is whole and its CRC checks: an unfinished chunk
+        // at the end of a crashed file gives none.
+        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(usize::try_from(len).unwrap_or(usize::MAX));
+    let mut timed = Vec::new();
+    for message in ::mcap::io::MessageReader::new_with_options(BufReader::new(file), options) {
+        let message = match message {
+            Ok(m) => m,
+            Err(McapError::Io(e)) if e.kind() != std::io::ErrorKind::UnexpectedEof => {
+                return Err(Error::Io(e));
+            }
+            // Where a crashed file ends: keep what came before.
+            Err(_) if !finished => break,
+            Err(e) => return Err(mcap_error(path, e)),
+        };
+        let topic_side = match message.channel.topic.as_str() {
+            TOPIC_MASTER => Side::Master,
+            TOPIC_SLAVE => Side::Slave,
+            _ => continue,
+        };
+        let bad = |what: String| {
+            Error::invalid(format!(
+                "{}: message {} on {} at log time {} ns: {what}",
+                path.display(),
+                timed.len(),
+                message.channel.topic,
+                message.log_time
+            ))
+        };
+        if message.channel.message_encoding != "json" {
+            return Err(bad(format!(
+                "message encoding is {:?}, expected \"json\"",
+                message.channel.message_encoding
+            )));
+        }
+        let decoded: Message<'_> =
+            serde_json::from_slice(&message.data).map_err(|e| bad(e.to_string()))?;
+        let record = decoded.into_record().map_err(bad)?;
+        if record.side != topic_side {
+            return Err(bad(format!(
+                "side {:?} on the wrong topic",
+                record.side.name()
+            )));
+        }
+        timed.push((message.log_time, record));
+    }
+    // Stable: equal times keep the file's order.
+    timed.sort_by_key(|&(time, _)| time);
+    Ok(timed.into_iter().map(|(_, r)| r).collect())
+}
+
+/// True when the file holds the MCAP magic at `at` (its start, or 8 bytes before its end).
+fn has_magic(file: &mut File, at: SeekFrom) -> Result<bool> {
+    if file.metadata()?.len() < ::mcap::MAGIC.len() as u64 {
+        return Ok(false);
+    }
+    let mut magic = [0; 8];
+    file.seek(at)?;
+    file.read_exact(&mut magic)?;
+    Ok(magic == ::mcap::MAGIC)
+}
+
+fn mcap_error(path: &Path, e: McapError) -> Error {
+    match e {
+        McapError::Io(io) => Error::Io(io),
+        e => Error::invalid(format!("{}: MCAP: {e}", path.display())),
+    }
+}
+
+/// The JSON Schema of a message, for Foxglove's plots and field lists.
+fn schema() -> Value {
+    fn number(description: &str) -> Value {
+        json!({ "type": "number", "description": description })
+    }
+    fn vec3(description: &str) -> Value {
+        json!({
+            "type": "object",
+            "description": description,
+            "properties": { "x": { "type": "number" }, "y": { "type": "number" }, "z": { "type": "number" } },
+            "required": ["x", "y", "z"],
+        })
+    }
+    json!({
+        "title": SCHEMA_NAME,
+        "description": "One servo tick of one side of a haptix teleoperation system. All SI, in the \
+            side's device frame. A NaN or infinite number is the string \"NaN\", \"inf\" or \"-inf\".",
+        "type": "object",
+        "properties": {
+            "side": { "type": "string", "enum": ["master", "slave"], "description": "Which side" },
+            "tick": { "type": "integer", "minimum": 0, "description": "Tick number since the loop started" },
+            "t": number("Time of the tick since the loop started (s)"),
+            "position": vec3("Device position (m)"),
+            "velocity": vec3("Device velocity (m/s)"),
+            "force_desired": vec3("Force the pipeline asked for (N)"),
+            "force_applied": vec3("Force sent to the device after the safety layer (N)"),
+            "force_measured": vec3("Force measured or reported by the device (N)"),
+            "fingertip_force": vec3("Fingertip force sent to the cutaneous device (N)"),
+            "setpoint": vec3("Position set-point sent to the slave, or latest remote position (m)"),
+            "aux": {
+                "type": "array",
+                "items": { "type": "number" },
+                "minItems": 4,
+                "maxItems": 4,
+                "description": "Four pipeline-defined values",
+            },
+            "safety": { "type": "integer", "minimum": 0, "description": "Safety-layer event bits" },
+            "period_error": number("Lateness of the tick's start against its deadline (s)"),
+            "compute_time": number("Time the tick's work took (s)"),
+        },
+        "required": [
+            "side", "tick", "t", "position", "velocity", "force_desired", "force_applied",
+            "force_measured", "fingertip_force", "setpoint", "aux", "safety", "period_error",
+            "compute_time",
+        ],
+    })
+}
+
+/// A [`TickRecord`] as its JSON message.
+#[derive(Serialize, Deserialize)]
+struct Message<'a> {
+    side: &'a str,
+    tick: u64,
+    t: Num,
+    position: V3,
+    velocity: V3,
+    force_desired: V3,
+    force_applied: V3,
+    force_measured: V3,
+    fingertip_force: V3,
+    setpoint: V3,
+    aux: [Num; 4],
+    safety: u32,
+    period_error: Num,
+    compute_time: Num,
+}
+
+impl From<&TickRecord> for Message<'static> {
+    fn from(r: &TickRecord) -> Self {
+        Message {
+            side: r.side.name(),
+            tick: r.tick,
+            t: Num(r.t),
+            position: r.position.into(),
+            velocity: r.velocity.into(),
+            force_desired: r.force_desired.into(),
+            force_applied: r.force_applied.into(),
+            force_measured: r.force_measured.into(),
+            fingertip_force: r.fingertip_force.into(),
+            setpoint: r.setpoint.into(),
+            aux: r.aux.map(Num),
+            safety: r.safety,
+            period_error: Num(r.period_error),
+            compute_time: Num(r.compute_time),
+        }
+    }
+}
+
+impl Message<'_> {
+    fn into_record(self) -> std::result::Result<TickRecord, String> {
+        Ok(TickRecord {
+            side: side_from_name(self.side).ok_or_else(|| {
+                format!("side {:?} is neither \"master\" nor \"slave\"", self.side)
+            })?,
+            tick: self.tick,
+            t: self.t.0,
+            position: self.position.into(),
+            velocity: self.velocity.into(),
+            force_desired: self.force_desired.into(),
+            force_applied: self.force_applied.into(),
+            force_measured: self.force_measured.into(),
+            fingertip_force: self.fingertip_force.into(),
+            setpoint: self.setpoint.into(),
+            aux: self.aux.map(|a| a.0),
+            safety: self.safety,
+            period_error: self.period_error.0,
+            compute_time: self.compute_time.0,
+        })
+    }
+}
+
+/// A vector as `{"x": .., "y": .., "z": ..}` (glam's own serde form is an array).
+#[derive(Serialize, Deserialize)]
+struct V3 {
+    x: Num,
+    y: Num,
+    z: Num,
+}
+
+impl From<Vec3> for V3 {
+    fn from(v: Vec3) -> Self {
+        V3 {
+            x: Num(v.x),
+            y: Num(v.y),
+            z: Num(v.z),
+        }
+    }
+}
+
+impl From<V3> for Vec3 {
+    fn from(v: V3) -> Self {
+        Vec3::new(v.x.0, v.y.0, v.z.0)
+    }
+}
+
+/// An `f64` that survives JSON: a number when finite, else `"NaN"`, `"inf"` or `"-inf"`.
+#[derive(Clone, Copy)]
+struct Num(f64);
+
+impl Serialize for Num {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self.0 {
+            v if v.is_finite() => s.serialize_f64(v),
+            v if v.is_nan() => s.serialize_str("NaN"),
+            v if v > 0.0 => s.serialize_str("inf"),
+            _ => s.serialize_str("-inf"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Num {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct NumVisitor;
+
+        impl Visitor<'_> for NumVisitor {
+            type Value = Num;
+
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a number, \"NaN\", \"inf\" or \"-inf\"")
+            }
+
+            fn visit_f64<E: de::Error>(self, v: f64) -> std::result::Result<Num, E> {
+                Ok(Num(v))
+            }
+
+            // Integers only come from other writers (serde_json writes `1.0` for a whole f64).
+            fn visit_u64<E: de::Error>(self, v: u64) -> std::result::Result<Num, E> {
+                Ok(Num(v as f64))
+            }
+
+            fn visit_i64<E: de::Error>(self, v: i64) -> std::result::Result<Num, E> {
+                Ok(Num(v as f64))
+            }
+
+            fn visit_str<E: de::Error>(self, v: &str) -> std::result::Result<Num, E> {
+                match v {
+                    "NaN" => Ok(Num(f64::NAN)),
+                    "inf" => Ok(Num(f64::INFINITY)),
+                    "-inf" => Ok(Num(f64::NEG_INFINITY)),
+                    _ => Err(E::invalid_value(de::Unexpected::Str(v), &self)),
+                }
+            }
+        }
+
+        d.deserialize_any(NumVisitor)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::testdata::{assert_identical, varied_records};
+
+    fn write_all(sink: &mut McapSink, records: &[TickRecord]) {
+        for r in records {
+            sink.write(r).unwrap();
+        }
+    }
+
+    #[test]
+    fn messages_are_json_on_one_channel_per_side() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        let records = varied_records(20);
+        let mut sink = Box::new(McapSink::create(&path).unwrap());
+        write_all(&mut sink, &records);
+        sink.finish().unwrap();
+
+        let bytes = std::fs::read(&path).unwrap();
+        let messages: Vec<_> = ::mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .collect::<std::result::Result<_, _>>()
+            .unwrap();
+        assert_eq!(messages.len(), records.len());
+        for (m, r) in messages.iter().zip(&records) {
+            let topic = match r.side {
+                Side::Master => TOPIC_MASTER,
+                Side::Slave => TOPIC_SLAVE,
+            };
+            assert_eq!(m.channel.topic, topic);
+            assert_eq!(m.channel.message_encoding, "json");
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(
+                (schema.name.as_str(), schema.encoding.as_str()),
+                (SCHEMA_NAME, "jsonschema")
+            );
+            assert_eq!(m.log_time, nanos(r.t));
+            assert_eq!(m.publish_time, m.log_time);
+            assert_eq!(m.sequence, r.tick as u32);
+            let json: Value = serde_json::from_slice(&m.data).unwrap();
+            assert_eq!(json["side"], r.side.name());
+            assert_eq!(json["tick"], r.tick);
+            assert!(json["position"]["x"].is_number() && json["aux"][3].is_number());
+        }
+        // Every schema property is in every message, and nothing else.
+        let schema = schema();
+        let properties = schema["properties"].as_object().unwrap();
+        let json: Value = serde_json::from_slice(&messages[0].data).unwrap();
+        let mut want: Vec<_> = properties.keys().collect();
+        let mut got: Vec<_> = json.as_object().unwrap().keys().collect();
+        want.sort();
+        got.sort();
+        assert_eq!(got, want);
+        assert_eq!(
+            schema["required"].as_array().unwrap().len(),
+            properties.len()
+        );
+    }
+
+    #[test]
+    fn awkward_numbers_survive_json() {
+        for v in [
+            -0.0,
+            0.0,
+            1.0,
+            -1.0,
+            5e-324,
+            1e-300,
+            1e300,
+            f64::MAX,
+            f64::MIN,
+            0.1,
+            1e16,
+        ] {
+            let text = serde_json::to_string(&Num(v)).unwrap();
+            let back: Num = serde_json::from_str(&text).unwrap();
+            assert_eq!(
+                back.0.to_bits(),
+                v.to_bits(),
+                "{v:?} -> {text} -> {:?}",
+                back.0
+            );
+        }
+        assert_eq!(serde_json::to_string(&Num(f64::NAN)).unwrap(), "\"NaN\"");
+        assert_eq!(
+            serde_json::to_string(&Num(f64::NEG_INFINITY)).unwrap(),
+            "\"-inf\""
+        );
+        let n: Num = serde_json::from_str("3").unwrap();
+        assert_eq!(n.0, 3.0);
+        assert!(serde_json::from_str::<Num>("\"nan\"").is_err());
+    }
+
+    #[test]
+    fn non_finite_values_survive() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nan.mcap");
+        let r = TickRecord {
+            force_desired: Vec3::new(f64::NAN, f64::INFINITY, f64::NEG_INFINITY),
+            ..TickRecord::default()
+        };
+        let mut sink = Box::new(McapSink::create(&path).unwrap());
+        write_all(&mut sink, &[r]);
+        sink.finish().unwrap();
+        let back = read_mcap(&path).unwrap();
+        assert_eq!(back.len(), 1);
+        let f = back[0].force_desired;
+        assert!(f.x.is_nan());
+        assert_eq!((f.y, f.z), (f64::INFINITY, f64::NEG_INFINITY));
+    }
+
+    #[test]
+    fn empty_recording_reads_back_even_unfinished() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("empty.mcap");
+        let sink = Box::new(McapSink::create(&path).unwrap());
+        sink.finish().unwrap();
+        assert_eq!(read_mcap(&path).unwrap(), vec![]);
+
+        let sink = McapSink::create(&path).unwrap();
+        std::mem::forget(sink);
+        assert_eq!(read_mcap(&path).unwrap(), vec![]);
+    }
+
+    /// A crash: records up to the last flush are all there, whatever the cut after it.
+    #[test]
+    fn crash_keeps_everything_up_to_the_last_flush() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("crash.mcap");
+        let records = varied_records(550);
+        // Less than a chunk (1 MiB) after the last flush, so that no chunk is finished there.
+        let (kept, lost) = records.split_at(600);
+        let mut sink = McapSink::create(&path).unwrap();
+        write_all(&mut sink, &kept[..300]);
+        sink.flush().unwrap();
+        write_all(&mut sink, &kept[300..]);
+        sink.flush().unwrap();
+        let flushed_len = std::fs::metadata(&path).unwrap().len() as usize;
+        // Enough after the flush that part of an unfinished chunk reaches the file.
+        write_all(&mut sink, lost);
+        std::mem::forget(sink);
+
+        let crashed = std::fs::read(&path).unwrap();
+        assert!(
+            crashed.len() > flushed_len,
+            "nothing reached the file after the flush"
+        );
+        assert_identical(&read_mcap(&path).unwrap(), kept);
+
+        // Cut anywhere after the last flush: still exactly the flushed records.
+        let mut cuts: Vec<usize> = (flushed_len..flushed_len + 64).collect();
+        cuts.extend((flushed_len..crashed.len()).step_by(4999));
+        for cut in cuts {
+            std::fs::write(&path, &crashed[..cut]).unwrap();
+            let back = read_mcap(&path).unwrap();
+            assert_identical(&back, kept);
+        }
+    }
+
+    #[test]
+    fn a_damaged_finished_file_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.mcap");
+        let mut sink = Box::new(McapSink::create(&path).unwrap());
+        write_all(&mut sink, &varied_records(10));
+        sink.finish().unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        // Corrupt a byte of message data inside the chunk: its CRC no longer checks.
+        let at = bytes.windows(8).position(|w| w == b"\"master\"").unwrap();
+        bytes[at + 1] = b'M';
+        std::fs::write(&path, &bytes).unwrap();
+        let err = read_mcap(&path).unwrap_err();
+        assert_eq!(err.kind(), crate::ErrorKind::InvalidArgument, "{err}");
+
+        std::fs::write(&path, b"side,tick\n").unwrap();
+        let msg = read_mcap(&path).unwrap_err().to_string();
+        assert!(msg.contains("not an MCAP file"), "{msg}");
+    }
+}

@@ -1,0 +1,94 @@
+//! Force-rendering pipelines.
+//!
+//! A pipeline has two halves, a [`MasterHalf`] and a [`SlaveHalf`], each a plain struct that owns its
+//! state (preallocated: nothing allocates in a tick). Each tick the servo loop reads the side's devices,
+//! calls `tick` with a context holding the time, the device states read this tick, the messages
+//! received from the other half, a place for messages to send, and the outputs to fill. The loop then
+//! passes the outputs through the safety layer to the devices and the messages to the channel.
+//! Simulations, the two-process teleop and the C API all run the same halves.
+//!
+//! Pipelines here: [`direct`] (direct force feedback, the baseline). The passivity and predictive
+//! pipelines plug into the same interface.
+
+use crate::channel::Message;
+use crate::device::{CutaneousState, MasterState, SlaveCommand, SlaveState};
+use crate::units::Vec3;
+
+pub mod direct;
+
+/// Messages a half may send in one tick: a fixed-capacity buffer, so sending never allocates.
+pub type Outbox = arrayvec::ArrayVec<Message, OUTBOX_CAPACITY>;
+
+/// How many messages a half may send per tick.
+pub const OUTBOX_CAPACITY: usize = 8;
+
+/// What the master half sees and fills in one tick.
+#[derive(Debug)]
+pub struct MasterContext<'a> {
+    /// Time of the tick (s).
+    pub t: f64,
+    /// Tick period (s).
+    pub dt: f64,
+    /// The master's state read this tick.
+    pub master: &'a MasterState,
+    /// The cutaneous display's state read this tick, when there is one.
+    pub cutaneous: Option<&'a CutaneousState>,
+    /// Messages from the slave half delivered this tick, oldest first.
+    pub inbox: &'a [Message],
+    /// Messages to send to the slave half.
+    pub outbox: &'a mut Outbox,
+    /// Output: the force to render on the master (N). Zero at the start of every tick.
+    pub force: Vec3,
+    /// Output: the fingertip force for the cutaneous display (N, fingertip frame). Zero at the start
+    /// of every tick.
+    pub fingertip_force: Vec3,
+    /// Output: four values to record with the tick (named by [`MasterHalf::aux_names`]).
+    pub aux: [f64; 4],
+}
+
+/// What the slave half sees and fills in one tick.
+#[derive(Debug)]
+pub struct SlaveContext<'a> {
+    /// Time of the tick (s).
+    pub t: f64,
+    /// Tick period (s).
+    pub dt: f64,
+    /// The slave's state read this tick.
+    pub slave: &'a SlaveState,
+    /// Messages from the master half delivered this tick, oldest first.
+    pub inbox: &'a [Message],
+    /// Messages to send to the master half.
+    pub outbox: &'a mut Outbox,
+    /// Output: the slave's command. `Hold` at the start of every tick.
+    pub command: SlaveCommand,
+    /// Output: four values to record with the tick (named by [`SlaveHalf::aux_names`]).
+    pub aux: [f64; 4],
+}
+
+/// The master half of a pipeline. `[servo]`: `tick` never blocks, allocates or panics.
+pub trait MasterHalf: Send {
+    /// One tick.
+    fn tick(&mut self, ctx: &mut MasterContext<'_>);
+
+    /// Names of the four recorded `aux` values ("" for unused).
+    fn aux_names(&self) -> [&'static str; 4] {
+        ["", "", "", ""]
+    }
+}
+
+/// The slave half of a pipeline. `[servo]`: `tick` never blocks, allocates or panics.
+pub trait SlaveHalf: Send {
+    /// One tick.
+    fn tick(&mut self, ctx: &mut SlaveContext<'_>);
+
+    /// Names of the four recorded `aux` values ("" for unused).
+    fn aux_names(&self) -> [&'static str; 4] {
+        ["", "", "", ""]
+    }
+}
+
+/// Sends `message`, or drops it when the outbox is full (a pipeline bug, never a panic in the loop).
+#[inline]
+pub fn post(outbox: &mut Outbox, message: Message) {
+    let _ = outbox.try_push(message);
+}

@@ -1,0 +1,558 @@
+//! The two sides of a teleoperation system as servo tasks: devices, a pipeline half, a link and the
+//! safety layer, wired in the order every tick must follow.
+//!
+//! Per tick, on either side: receive what the link delivered; trip the watchdog if the tick is late
+//! or the link has been silent too long (the command about to be applied becomes the safe one);
+//! `exchange` each device once (this tick's command in, this tick's state out); run the pipeline half;
+//! pass its outputs through the safety layer (they are applied at the next exchange); send its
+//! messages; record the tick.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::channel::{Inbox, Link, LinkStats};
+use crate::device::{
+    CutaneousCommand, CutaneousState, Device, MasterCommand, MasterState, SlaveCommand, SlaveState,
+};
+use crate::error::{Error, ErrorKind, Result};
+use crate::record::{RecordProducer, Side, TickRecord};
+use crate::render::{MasterContext, MasterHalf, Outbox, SlaveContext, SlaveHalf};
+use crate::servo::safety::{Events, ForceLimits, ForceSafety, SetpointLimits, SetpointSafety};
+use crate::servo::{ServoTask, Tick, TickControl};
+use crate::units::Vec3;
+
+/// Live figures of a side, written by its servo thread and read by anyone (a status line).
+#[derive(Debug, Default)]
+pub struct SideStatus {
+    ticks: AtomicU64,
+    force: [AtomicU64; 3],
+    position: [AtomicU64; 3],
+    zeroed_ticks: AtomicU64,
+    device_errors: AtomicU64,
+    link: [AtomicU64; 4],
+    rtt: AtomicU64,
+}
+
+impl SideStatus {
+    fn store(slot: &[AtomicU64; 3], v: Vec3) {
+        for (s, x) in slot.iter().zip(v.to_array()) {
+            s.store(x.to_bits(), Ordering::Relaxed);
+        }
+    }
+
+    fn load(slot: &[AtomicU64; 3]) -> Vec3 {
+        Vec3::from_array([0, 1, 2].map(|i| f64::from_bits(slot[i].load(Ordering::Relaxed))))
+    }
+
+    /// Ticks run.
+    pub fn ticks(&self) -> u64 {
+        self.ticks.load(Ordering::Relaxed)
+    }
+
+    /// The force applied at the last tick (N): master force or slave contact force.
+    pub fn force(&self) -> Vec3 {
+        Self::load(&self.force)
+    }
+
+    /// The device position at the last tick (m).
+    pub fn position(&self) -> Vec3 {
+        Self::load(&self.position)
+    }
+
+    /// Ticks on which the safety layer zeroed the output.
+    pub fn zeroed_ticks(&self) -> u64 {
+        self.zeroed_ticks.load(Ordering::Relaxed)
+    }
+
+    /// Device calls that failed.
+    pub fn device_errors(&self) -> u64 {
+        self.device_errors.load(Ordering::Relaxed)
+    }
+
+    /// Link counters at the last tick: (sent, received, lost, rejected).
+    pub fn link(&self) -> (u64, u64, u64, u64) {
+        let l = |i: usize| self.link[i].load(Ordering::Relaxed);
+        (l(0), l(1), l(2), l(3))
+    }
+
+    /// The link's latest round-trip time (s), when it measures one.
+    pub fn rtt(&self) -> Option<f64> {
+        let v = f64::from_bits(self.rtt.load(Ordering::Relaxed));
+        (v > 0.0).then_some(v)
+    }
+
+    fn publish(&self, position: Vec3, force: Vec3, link: &LinkStats, zeroed: bool) {
+        self.rtt
+            .store(link.rtt.unwrap_or(0.0).to_bits(), Ordering::Relaxed);
+        self.ticks.fetch_add(1, Ordering::Relaxed);
+        Self::store(&self.position, position);
+        Self::store(&self.force, force);
+        if zeroed {
+            self.zeroed_ticks.fetch_add(1, Ordering::Relaxed);
+        }
+        for (slot, v) in self
+            .link
+            .iter()
+            .zip([link.sent, link.received, link.lost, link.rejected])
+        {
+            slot.store(v, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Settings of a [`MasterSide`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MasterSideConfig {
+    /// The link is silent for longer than this (s): forces go to zero until it speaks again.
+    /// Default 0.1 s (longer than any delay you run at, or the loop never renders force).
+    pub channel_timeout: f64,
+    /// Largest rate of rise of the master force (N/s). Default 500 N/s.
+    pub max_force_rate: f64,
+}
+
+impl Default for MasterSideConfig {
+    fn default() -> Self {
+        MasterSideConfig {
+            channel_timeout: 0.1,
+            max_force_rate: 500.0,
+        }
+    }
+}
+
+fn silent(t: f64, last: Option<f64>, timeout: f64) -> bool {
+    match last {
+        Some(r) => t - r > timeout,
+        None => true,
+    }
+}
+
+/// Whether an error of a device call ends the loop: a faulted or panicked device stays safe only if
+/// nobody drives it again.
+fn fatal(e: &Error) -> bool {
+    matches!(e.kind(), ErrorKind::Faulted | ErrorKind::Panic)
+}
+
+/// The master side: a master device (and optionally a cutaneous display, or the master's own
+/// cutaneous role), a master half, a link, the safety layer.
+pub struct MasterSide {
+    master: Box<dyn Device>,
+    cutaneous: Option<Box<dyn Device>>,
+    use_own_cutaneous: bool,
+    pipeline: Box<dyn MasterHalf>,
+    link: Box<dyn Link>,
+    config: MasterSideConfig,
+    force_safety: ForceSafety,
+    fingertip_safety: ForceSafety,
+    command: MasterCommand,
+    fingertip: CutaneousCommand,
+    inbox: Inbox,
+    outbox: Outbox,
+    last_receive: Option<f64>,
+    recorder: Option<RecordProducer>,
+    status: Arc<SideStatus>,
+    error: Option<Error>,
+}
+
+impl std::fmt::Debug for MasterSide {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MasterSide")
+            .field("master", &self.master.info().id)
+            .finish()
+    }
+}
+
+impl MasterSide {
+    /// Wires a started master device to a pipeline half and a link. The master's role is checked here.
+    pub fn new(
+        mut master: Box<dyn Device>,
+        pipeline: Box<dyn MasterHalf>,
+        link: Box<dyn Link>,
+        config: MasterSideConfig,
+    ) -> Result<MasterSide> {
+        crate::device::master_of(master.as_mut())?;
+        if !(config.channel_timeout.is_finite() && config.channel_timeout > 0.0) {
+            return Err(Error::invalid("channel timeout must be finite and > 0 s"));
+        }
+        let limits = master.info().limits;
+        let use_own_cutaneous = master.as_cutaneous().is_some();
+        let fingertip_limits = ForceLimits {
+            max_force: limits.max_fingertip_force,
+            max_force_rate: config.max_force_rate,
+            max_velocity: f64::INFINITY,
+        };
+        Ok(MasterSide {
+            force_safety: ForceSafety::new(ForceLimits::from_device(
+                &limits,
+                config.max_force_rate,
+            )),
+            fingertip_safety: ForceSafety::new(fingertip_limits),
+            master,
+            cutaneous: None,
+            use_own_cutaneous,
+            pipeline,
+            link,
+            config,
+            command: MasterCommand::SAFE,
+            fingertip: CutaneousCommand::SAFE,
+            inbox: Inbox::new(),
+            outbox: Outbox::new(),
+            last_receive: None,
+            recorder: None,
+            status: Arc::new(SideStatus::default()),
+            error: None,
+        })
+    }
+
+    /// Adds a separate cutaneous display for the pipeline's fingertip force.
+    pub fn with_cutaneous(mut self, mut device: Box<dyn Device>) -> Result<Self> {
+        crate::device::cutaneous_of(device.as_mut())?;
+        let max = device.info().limits.max_fingertip_force;
+        self.fingertip_safety = ForceSafety::new(ForceLimits {
+            max_force: max,
+            max_force_rate: self.config.max_force_rate,
+            max_velocity: f64::INFINITY,
+        });
+        self.cutaneous = Some(device);
+        self.use_own_cutaneous = false;
+        Ok(self)
+    }
+
+    /// Records every tick through `producer`.
+    pub fn with_recorder(mut self, producer: RecordProducer) -> Self {
+        self.recorder = Some(producer);
+        self
+    }
+
+    /// The live status, shareable with another thread.
+    pub fn status(&self) -> Arc<SideStatus> {
+        self.status.clone()
+    }
+
+    /// The link's counters.
+    pub fn link_stats(&self) -> LinkStats {
+        self.link.stats()
+    }
+
+    /// The error that ended the loop, if one did.
+    pub fn error(&self) -> Option<&Error> {
+        self.error.as_ref()
+    }
+
+    /// Gives the devices back (stopped by the loop's end).
+    pub fn into_devices(self) -> (Box<dyn Device>, Option<Box<dyn Device>>) {
+        (self.master, self.cutaneous)
+    }
+
+    fn exchange_cutaneous(&mut self) -> Result<Option<CutaneousState>> {
+        let cmd = self.fingertip;
+        let dev = if self.use_own_cutaneous {
+            Some(&mut self.master)
+        } else {
+            self.cutaneous.as_mut()
+        };
+        match dev {
+            Some(d) => match d.as_cutaneous() {
+                Some(c) => c.exchange(Some(&cmd)).map(Some),
+                None => Ok(None),
+            },
+            None => Ok(None),
+        }
+    }
+
+    fn step(&mut self, tick: &Tick) -> Result<()> {
+        self.inbox.clear();
+        self.outbox.clear();
+        self.link.receive(tick.t, &mut self.inbox)?;
+        if !self.inbox.is_empty() {
+            self.last_receive = Some(tick.t);
+        }
+        let mut zero = tick.watchdog;
+        if silent(tick.t, self.last_receive, self.config.channel_timeout) {
+            zero |= Events::CHANNEL_SILENT;
+        }
+        if zero != 0 {
+            self.command = MasterCommand::SAFE;
+            self.fingertip = CutaneousCommand::SAFE;
+            self.force_safety.reset();
+            self.fingertip_safety.reset();
+        }
+        let command = self.command;
+        let Some(m) = self.master.as_master() else {
+            return Err(Error::Unsupported("master role vanished".into()));
+        };
+        let state: MasterState = m.exchange(Some(&command))?;
+        let cut = self.exchange_cutaneous()?;
+        let mut ctx = MasterContext {
+            t: tick.t,
+            dt: tick.dt,
+            master: &state,
+            cutaneous: cut.as_ref(),
+            inbox: &self.inbox,
+            outbox: &mut self.outbox,
+            force: Vec3::ZERO,
+            fingertip_force: Vec3::ZERO,
+            aux: [0.0; 4],
+        };
+        self.pipeline.tick(&mut ctx);
+        let (desired, fingertip_desired, aux) = (ctx.force, ctx.fingertip_force, ctx.aux);
+        let (force, ev) = self
+            .force_safety
+            .filter(desired, state.velocity, tick.dt, zero);
+        let (fingertip, ev2) =
+            self.fingertip_safety
+                .filter(fingertip_desired, Vec3::ZERO, tick.dt, zero);
+        self.command = MasterCommand { force };
+        self.fingertip = CutaneousCommand { force: fingertip };
+        for msg in &self.outbox {
+            self.link.send(tick.t, msg)?;
+        }
+        let events = Events(ev.0 | ev2.0);
+        let link = self.link.stats();
+        self.status
+            .publish(state.position, state.force, &link, events.zeroed());
+        if let Some(r) = &mut self.recorder {
+            r.push(&TickRecord {
+                side: Side::Master,
+                tick: tick.index,
+                t: tick.t,
+                position: state.position,
+                velocity: state.velocity,
+                force_desired: desired,
+                force_applied: force,
+                force_measured: state.force,
+                fingertip_force: fingertip,
+                setpoint: Vec3::ZERO,
+                aux,
+                safety: events.0,
+                period_error: tick.lateness,
+                compute_time: 0.0,
+            });
+        }
+        Ok(())
+    }
+}
+
+impl ServoTask for MasterSide {
+    fn tick(&mut self, tick: &Tick) -> TickControl {
+        match self.step(tick) {
+            Ok(()) => TickControl::Continue,
+            Err(e) => {
+                self.status.device_errors.fetch_add(1, Ordering::Relaxed);
+                self.command = MasterCommand::SAFE;
+                self.fingertip = CutaneousCommand::SAFE;
+                let stop = fatal(&e);
+                self.error = Some(e);
+                if stop {
+                    TickControl::Stop
+                } else {
+                    TickControl::Continue
+                }
+            }
+        }
+    }
+
+    fn stop(&mut self) {
+        if let Some(m) = self.master.as_master() {
+            let _ = m.exchange(Some(&MasterCommand::SAFE));
+        }
+        self.fingertip = CutaneousCommand::SAFE;
+        let _ = self.exchange_cutaneous();
+        let _ = self.master.stop();
+        if let Some(c) = &mut self.cutaneous {
+            let _ = c.stop();
+        }
+    }
+}
+
+/// Settings of a [`SlaveSide`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlaveSideConfig {
+    /// The link is silent for longer than this (s): the slave holds its position.
+    pub channel_timeout: f64,
+}
+
+impl Default for SlaveSideConfig {
+    fn default() -> Self {
+        SlaveSideConfig {
+            channel_timeout: 0.1,
+        }
+    }
+}
+
+/// The slave side: a slave device, a slave half, a link, the safety layer.
+pub struct SlaveSide {
+    slave: Box<dyn Device>,
+    pipeline: Box<dyn SlaveHalf>,
+    link: Box<dyn Link>,
+    config: SlaveSideConfig,
+    safety: SetpointSafety,
+    command: SlaveCommand,
+    inbox: Inbox,
+    outbox: Outbox,
+    last_receive: Option<f64>,
+    recorder: Option<RecordProducer>,
+    status: Arc<SideStatus>,
+    error: Option<Error>,
+}
+
+impl std::fmt::Debug for SlaveSide {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SlaveSide")
+            .field("slave", &self.slave.info().id)
+            .finish()
+    }
+}
+
+impl SlaveSide {
+    /// Wires a started slave device to a pipeline half and a link.
+    pub fn new(
+        mut slave: Box<dyn Device>,
+        pipeline: Box<dyn SlaveHalf>,
+        link: Box<dyn Link>,
+        config: SlaveSideConfig,
+    ) -> Result<SlaveSide> {
+        crate::device::slave_of(slave.as_mut())?;
+        if !(config.channel_timeout.is_finite() && config.channel_timeout > 0.0) {
+            return Err(Error::invalid("channel timeout must be finite and > 0 s"));
+        }
+        let l = slave.info().limits;
+        Ok(SlaveSide {
+            safety: SetpointSafety::new(SetpointLimits {
+                workspace: l.workspace,
+                max_velocity: l.max_velocity,
+                max_force: l.max_force,
+            }),
+            slave,
+            pipeline,
+            link,
+            config,
+            command: SlaveCommand::Hold,
+            inbox: Inbox::new(),
+            outbox: Outbox::new(),
+            last_receive: None,
+            recorder: None,
+            status: Arc::new(SideStatus::default()),
+            error: None,
+        })
+    }
+
+    /// Records every tick through `producer`.
+    pub fn with_recorder(mut self, producer: RecordProducer) -> Self {
+        self.recorder = Some(producer);
+        self
+    }
+
+    /// The live status, shareable with another thread.
+    pub fn status(&self) -> Arc<SideStatus> {
+        self.status.clone()
+    }
+
+    /// The link's counters.
+    pub fn link_stats(&self) -> LinkStats {
+        self.link.stats()
+    }
+
+    /// The error that ended the loop, if one did.
+    pub fn error(&self) -> Option<&Error> {
+        self.error.as_ref()
+    }
+
+    /// Gives the device back.
+    pub fn into_device(self) -> Box<dyn Device> {
+        self.slave
+    }
+
+    fn step(&mut self, tick: &Tick) -> Result<()> {
+        self.inbox.clear();
+        self.outbox.clear();
+        self.link.receive(tick.t, &mut self.inbox)?;
+        if !self.inbox.is_empty() {
+            self.last_receive = Some(tick.t);
+        }
+        let mut zero = tick.watchdog;
+        if silent(tick.t, self.last_receive, self.config.channel_timeout) {
+            zero |= Events::CHANNEL_SILENT;
+        }
+        if zero != 0 {
+            self.command = SlaveCommand::Hold;
+        }
+        let command = self.command;
+        let Some(s) = self.slave.as_slave() else {
+            return Err(Error::Unsupported("slave role vanished".into()));
+        };
+        let state: SlaveState = s.exchange(Some(&command))?;
+        let mut ctx = SlaveContext {
+            t: tick.t,
+            dt: tick.dt,
+            slave: &state,
+            inbox: &self.inbox,
+            outbox: &mut self.outbox,
+            command: SlaveCommand::Hold,
+            aux: [0.0; 4],
+        };
+        self.pipeline.tick(&mut ctx);
+        let (desired, aux) = (ctx.command, ctx.aux);
+        let (command, events) = self.safety.filter(desired, state.position, tick.dt, zero);
+        self.command = command;
+        for msg in &self.outbox {
+            self.link.send(tick.t, msg)?;
+        }
+        let link = self.link.stats();
+        self.status
+            .publish(state.position, state.contact_force, &link, events.zeroed());
+        if let Some(r) = &mut self.recorder {
+            let (force_desired, setpoint) = match desired {
+                SlaveCommand::Force(f) => (f, Vec3::ZERO),
+                SlaveCommand::Position { position, .. } => (Vec3::ZERO, position),
+                SlaveCommand::Hold => (Vec3::ZERO, state.position),
+            };
+            let force_applied = match command {
+                SlaveCommand::Force(f) => f,
+                _ => Vec3::ZERO,
+            };
+            r.push(&TickRecord {
+                side: Side::Slave,
+                tick: tick.index,
+                t: tick.t,
+                position: state.position,
+                velocity: state.velocity,
+                force_desired,
+                force_applied,
+                force_measured: state.contact_force,
+                fingertip_force: Vec3::ZERO,
+                setpoint,
+                aux,
+                safety: events.0,
+                period_error: tick.lateness,
+                compute_time: 0.0,
+            });
+        }
+        Ok(())
+    }
+}
+
+impl ServoTask for SlaveSide {
+    fn tick(&mut self, tick: &Tick) -> TickControl {
+        match self.step(tick) {
+            Ok(()) => TickControl::Continue,
+            Err(e) => {
+                self.status.device_errors.fetch_add(1, Ordering::Relaxed);
+                self.command = SlaveCommand::Hold;
+                let stop = fatal(&e);
+                self.error = Some(e);
+                if stop {
+                    TickControl::Stop
+                } else {
+                    TickControl::Continue
+                }
+            }
+        }
+    }
+
+    fn stop(&mut self) {
+        if let Some(s) = self.slave.as_slave() {
+            let _ = s.exchange(Some(&SlaveCommand::Hold));
+        }
+        let _ = self.slave.stop();
+    }
+}

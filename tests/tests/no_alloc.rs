@@ -1,0 +1,185 @@
+//! The servo path does not allocate: thousands of ticks of a full teleoperation system (master from
+//! the sim plugin *file*, through the C ABI; built-in slave against a wall; a delay line with jitter
+//! and loss; direct pipelines; the safety layer; recording of every tick) under a counting allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use haptix::FrameMap;
+use haptix::channel::{DelayLine, DelayLineConfig};
+use haptix::plugin::{LoadedPlugin, Plugin};
+use haptix::record::{CsvSink, Recorder};
+use haptix::render::direct::{DirectMaster, DirectSlave};
+use haptix::servo::{
+    MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick, TickControl,
+    simulate,
+};
+
+/// Counts allocations made by the thread that armed it; other threads (the recorder's) are free.
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+fn note() {
+    if ARMED.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
+// SAFETY: defers every operation to the system allocator; only counts on the side.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn armed<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    ARMED.with(|a| a.set(true));
+    let r = f();
+    ARMED.with(|a| a.set(false));
+    (r, ALLOCATIONS.load(Ordering::SeqCst) - before)
+}
+
+#[test]
+fn the_counter_counts() {
+    let (v, n) = armed(|| vec![1u8; 64]);
+    assert_eq!(v.len(), 64);
+    assert!(
+        n >= 1,
+        "a Vec allocation must be seen, or the main test proves nothing"
+    );
+}
+
+#[test]
+fn thousands_of_ticks_of_a_full_pipeline_allocate_nothing() {
+    let file = LoadedPlugin::load(haptix_tests::sim_plugin()).unwrap();
+    let mut master = file
+        .open(
+            "master",
+            r#"[master]
+operator = { kind = "hand", stiffness = 200.0, damping = 10.0, path = { kind = "sine", center = [0, 0, -0.005], axis = [0, 0, 1], amplitude = 0.01, frequency = 1.0 } }"#,
+        )
+        .unwrap();
+    let mut slave = haptix_sim::SimPlugin
+        .open("slave", "seed = 5\n[slave]\nenvironment = { kind = \"wall\", point = [0, 0, -0.01], normal = [0, 0, 1], stiffness = 500.0, damping = 2.0 }")
+        .unwrap();
+    master.start(1000.0).unwrap();
+    slave.start(1000.0).unwrap();
+    let (m_end, s_end) = DelayLine::new(DelayLineConfig {
+        delay: 0.02,
+        jitter: 0.002,
+        loss: 0.05,
+        duplicate: 0.01,
+        seed: 3,
+        ..Default::default()
+    })
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (m_rec, m_recorder) = Recorder::spawn(
+        Box::new(CsvSink::create(dir.path().join("m.csv")).unwrap()),
+        1 << 14,
+    )
+    .unwrap();
+    let (s_rec, s_recorder) = Recorder::spawn(
+        Box::new(CsvSink::create(dir.path().join("s.csv")).unwrap()),
+        1 << 14,
+    )
+    .unwrap();
+    let mut m = MasterSide::new(
+        master,
+        Box::new(DirectMaster::new(FrameMap::IDENTITY)),
+        Box::new(m_end),
+        MasterSideConfig::default(),
+    )
+    .unwrap()
+    .with_recorder(m_rec);
+    let mut s = SlaveSide::new(
+        slave,
+        Box::new(DirectSlave::new(FrameMap::IDENTITY)),
+        Box::new(s_end),
+        SlaveSideConfig::default(),
+    )
+    .unwrap()
+    .with_recorder(s_rec);
+    let m_status = m.status();
+
+    struct Both<'a> {
+        m: &'a mut MasterSide,
+        s: &'a mut SlaveSide,
+        count: bool,
+        allocations: u64,
+    }
+    impl ServoTask for Both<'_> {
+        fn tick(&mut self, tick: &Tick) -> TickControl {
+            let (_, n) = armed(|| {
+                self.m.tick(tick);
+                self.s.tick(tick)
+            });
+            if self.count {
+                self.allocations += n;
+            }
+            TickControl::Continue
+        }
+    }
+    // Warm up (first-touch lazy initialisation is allowed before the loop runs), then count.
+    let mut both = Both {
+        m: &mut m,
+        s: &mut s,
+        count: false,
+        allocations: 0,
+    };
+    simulate(&mut both, 1000.0, 200).unwrap();
+    both.count = true;
+    simulate(&mut both, 1000.0, 5000).unwrap();
+    assert_eq!(
+        both.allocations, 0,
+        "allocations in 5000 ticks of the servo path"
+    );
+
+    // And it did real work meanwhile: contact forces crossed the delayed, lossy link.
+    assert!(
+        m.error().is_none() && s.error().is_none(),
+        "{:?} {:?}",
+        m.error(),
+        s.error()
+    );
+    assert!(m_status.ticks() >= 5200);
+    for link in [m.link_stats(), s.link_stats()] {
+        // Each end counts what it received and what the line dropped of what it sent (~5 %).
+        assert!(
+            link.received > 4500 && link.lost > 150 && link.lost < 400,
+            "{link:?}"
+        );
+    }
+    drop((m, s));
+    let (ms, ss) = (m_recorder.stop().unwrap(), s_recorder.stop().unwrap());
+    assert_eq!((ms.written, ms.dropped), (5200, 0));
+    assert_eq!((ss.written, ss.dropped), (5200, 0));
+    let rows = haptix::record::read_csv(dir.path().join("m.csv")).unwrap();
+    let peak = rows.iter().map(|r| r.force_applied.z).fold(0.0, f64::max);
+    assert!(peak > 0.5, "the operator felt the wall: peak {peak} N");
+}
