@@ -25,3 +25,24 @@ fn header_is_fresh() {
         "bindings-c/include/haptix.h is stale: regenerate it with\n  HAPTIX_BLESS=1 cargo test -p haptix-c --test header"
     );
 }
+
+#[test]
+fn every_name_is_prefixed() {
+    let header = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("include/haptix.h")).unwrap();
+    for line in header.lines() {
+        let line = line.trim_start();
+        let name = if let Some(rest) = line.strip_prefix("#define ") {
+            rest.split_whitespace().next()
+        } else if let Some(rest) = line.strip_prefix("typedef struct ") {
+            rest.split_whitespace().next()
+        } else {
+            None
+        };
+        if let Some(name) = name {
+            assert!(
+                name.starts_with("HAPTIX_") || name.starts_with("haptix_"),
+                "{name} in haptix.h has no haptix_/HAPTIX_ prefix: exclude it in bindings-c/cbindgen.toml"
+            );
+        }
+    }
+}

@@ -2,7 +2,8 @@
 //!
 //! A haptics SDK for teleoperation: one set of device traits for **master** handles, **slave**
 //! robots and **cutaneous** fingertip displays; device drivers as dynamically loaded plugins behind a
-//! stable C ABI; and (in later modules) the servo loop and the force-rendering pipelines.
+//! stable C ABI; a fixed-rate servo loop with an always-on safety layer; master-slave channels (an
+//! in-process delay line, authenticated UDP); recording of every tick; and force-rendering pipelines.
 //!
 //! All values are SI: metres, metres per second, newtons, seconds.
 //!
@@ -24,8 +25,9 @@
 //! # }
 //! ```
 //!
-//! The guides in `docs/` walk through a first program ([`guide::getting_started`]) and writing a
-//! device plugin in Rust or C ([`guide::writing_a_plugin`]).
+//! The guides in `docs/` walk through a first program ([`guide::getting_started`]), writing a
+//! device plugin in Rust or C ([`guide::writing_a_plugin`]), and the servo loop, safety layer,
+//! channels and recording ([`guide::teleop`]).
 
 pub mod abi;
 pub mod channel;
@@ -68,4 +70,6 @@ pub mod guide {
     pub mod getting_started {}
     #[doc = include_str!("../../docs/writing-a-plugin.md")]
     pub mod writing_a_plugin {}
+    #[doc = include_str!("../../docs/teleop.md")]
+    pub mod teleop {}
 }

@@ -104,7 +104,7 @@ fn a_stalled_tick_trips_the_watchdog_and_the_next_tick_reads_zero_force() {
 
 #[test]
 fn channel_silence_zeroes_the_force_until_the_link_speaks() {
-    let (mut slave_end, master_end) = DelayLine::new(DelayLineConfig::constant(0.02)).unwrap();
+    let (mut slave_end, master_end) = DelayLine::pair(DelayLineConfig::constant(0.02)).unwrap();
     let seen = Arc::new(Mutex::new(Vec::new()));
     let probe = Probe {
         seen: seen.clone(),
@@ -224,5 +224,5 @@ fn bad_loop_configurations_are_refused() {
         ..ServoConfig::default()
     };
     assert!(ServoLoop::spawn(bad, |_: &haptix::servo::Tick| TickControl::Stop).is_err());
-    assert_eq!(Events(Events::LATE_TICK).zeroed(), true);
+    assert!(Events(Events::LATE_TICK).zeroed());
 }

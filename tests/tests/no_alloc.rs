@@ -89,7 +89,7 @@ operator = { kind = "hand", stiffness = 200.0, damping = 10.0, path = { kind = "
         .unwrap();
     master.start(1000.0).unwrap();
     slave.start(1000.0).unwrap();
-    let (m_end, s_end) = DelayLine::new(DelayLineConfig {
+    let (m_end, s_end) = DelayLine::pair(DelayLineConfig {
         delay: 0.02,
         jitter: 0.002,
         loss: 0.05,

@@ -30,7 +30,7 @@ use haptix::{Device, FrameMap};
 const MASTER_DEFAULT: &str = r#"
 [master]
 operator = { kind = "hand", stiffness = 200.0, damping = 10.0,
-             path = { kind = "sine", center = [0, 0, -0.005], axis = [0, 0, 1], amplitude = 0.01, frequency = 0.25 } }
+             path = { kind = "sine", center = [0, 0, -0.005], axis = [0, 0, 1], amplitude = 0.01, frequency = 0.5 } }
 "#;
 
 const SLAVE_DEFAULT: &str = r#"

@@ -127,7 +127,7 @@ pub struct DelayLine;
 impl DelayLine {
     /// Creates the two ends (master side, slave side). Both directions behave as `config` says, with
     /// their own draws from the seed. Allocates its queues here, once.
-    pub fn new(config: DelayLineConfig) -> Result<(DelayLineEnd, DelayLineEnd)> {
+    pub fn pair(config: DelayLineConfig) -> Result<(DelayLineEnd, DelayLineEnd)> {
         config.validate()?;
         let (a_tx, b_rx) = rtrb::RingBuffer::new(config.capacity);
         let (b_tx, a_rx) = rtrb::RingBuffer::new(config.capacity);
@@ -244,7 +244,7 @@ mod tests {
 
     /// Sends one message per ms for `n` ms from a to b and returns (send t, receive t) pairs.
     fn run(cfg: DelayLineConfig, n: usize) -> (Vec<(f64, f64)>, LinkStats, LinkStats) {
-        let (mut a, mut b) = DelayLine::new(cfg).unwrap();
+        let (mut a, mut b) = DelayLine::pair(cfg).unwrap();
         let mut got = Vec::new();
         let mut inbox = Inbox::new();
         for k in 0..(n + 2000) {
@@ -316,7 +316,7 @@ mod tests {
             // Received on the first 1 ms tick at or after the due time.
             let d = r - s;
             assert!(
-                d >= 0.05 - 0.004 - 1e-9 && d <= 0.05 + 0.004 + 1e-3 + 1e-9,
+                (0.05 - 0.004 - 1e-9..=0.05 + 0.004 + 1e-3 + 1e-9).contains(&d),
                 "delay {d}"
             );
         }
@@ -338,7 +338,7 @@ mod tests {
             capacity: 16,
             ..Default::default()
         };
-        let (mut a, mut b) = DelayLine::new(cfg).unwrap();
+        let (mut a, mut b) = DelayLine::pair(cfg).unwrap();
         for k in 0..100 {
             a.send(k as f64, &msg(0.0)).unwrap();
         }
@@ -346,14 +346,14 @@ mod tests {
         b.receive(0.0, &mut inbox).unwrap();
         assert_eq!(a.stats().overflowed, 100 - 16);
         assert!(
-            DelayLine::new(DelayLineConfig {
+            DelayLine::pair(DelayLineConfig {
                 loss: 1.5,
                 ..Default::default()
             })
             .is_err()
         );
         assert!(
-            DelayLine::new(DelayLineConfig {
+            DelayLine::pair(DelayLineConfig {
                 delay: f64::NAN,
                 ..Default::default()
             })

@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::units::Vec3;
 
 mod delay_line;
-mod udp;
+pub mod udp;
 
 pub use delay_line::{DelayLine, DelayLineConfig, DelayLineEnd};
 pub use udp::{KEY_LEN, MAX_FRAME, RejectCounts, UdpLink, UdpRole, load_key_file, write_key_file};
@@ -63,6 +63,7 @@ pub enum Message {
     },
 }
 
+/// cbindgen:ignore
 impl Message {
     /// The sender's time stamp (s).
     pub fn t(&self) -> f64 {

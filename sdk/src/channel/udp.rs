@@ -131,7 +131,8 @@ struct Shared {
     stop: AtomicBool,
 }
 
-/// One end of an authenticated UDP link. See the [module docs](self).
+/// One end of an authenticated UDP link. See the [module docs](self) for the wire format, keys and
+/// sessions.
 #[derive(Debug)]
 pub struct UdpLink {
     tx: rtrb::Producer<Message>,
@@ -487,7 +488,7 @@ impl Net {
                 let Some(p) = open(&self.handshake, DIR_HELLO, &h, frame, rejects) else {
                     return;
                 };
-                let Ok(client_random) = <[u8; 32]>::try_from(&*p) else {
+                let Ok(client_random) = <[u8; 32]>::try_from(p) else {
                     rejects.malformed.fetch_add(1, Ordering::Relaxed);
                     return;
                 };
@@ -727,6 +728,84 @@ impl Drop for UdpLink {
         self.shared.stop.store(true, Ordering::Release);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
+        }
+    }
+}
+
+/// The sealed DATA path without sockets or threads, for the benchmarks of `haptix-tests`. Not API.
+#[doc(hidden)]
+pub mod bench {
+    use super::*;
+
+    /// A client and a server session of one handshake, from a fixed key and fixed randoms.
+    pub struct FrameBench {
+        client: Session,
+        server: Session,
+        rejects: Rejects,
+    }
+
+    impl std::fmt::Debug for FrameBench {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.debug_struct("FrameBench")
+                .field("session", &self.client.id)
+                .field("next_seq", &self.client.next_seq)
+                .finish_non_exhaustive()
+        }
+    }
+
+    impl Default for FrameBench {
+        fn default() -> Self {
+            Self::new()
+        }
+    }
+
+    impl FrameBench {
+        /// Both ends of a session, keys derived as in a real handshake.
+        pub fn new() -> Self {
+            let key = [0x5a; KEY_LEN];
+            let (client_random, server_random) = ([1u8; 32], [2u8; 32]);
+            let id = 0x1234_5678_9abc_def1;
+            FrameBench {
+                client: Session::new(&key, id, &client_random, &server_random, false),
+                server: Session::new(&key, id, &client_random, &server_random, true),
+                rejects: Rejects::default(),
+            }
+        }
+
+        /// One message over the wire path: encoded and sealed by the client (a fresh sequence
+        /// number each call), then parsed, opened and decoded by the server. Panics if any step
+        /// fails, which would be a bug.
+        pub fn seal_open(&mut self, m: &Message) -> Message {
+            let mut enc = [0u8; Message::MAX_ENCODED];
+            let n = m.encode(&mut enc);
+            let c = &mut self.client;
+            let mut frame = [0u8; MAX_FRAME];
+            let len = seal(
+                &c.send,
+                c.send_dir,
+                KIND_DATA,
+                c.id,
+                c.next_seq,
+                &enc[..n],
+                &mut frame,
+            );
+            c.next_seq += 1;
+            let frame = &mut frame[..len];
+            let h = parse_header(frame, &self.rejects).expect("a well-formed header");
+            assert!(h.kind == KIND_DATA && h.session == self.server.id);
+            let s = &self.server;
+            let payload =
+                open(&s.recv, s.recv_dir, &h, frame, &self.rejects).expect("an authentic frame");
+            Message::decode(payload).expect("a well-formed message")
+        }
+    }
+
+    impl UdpLink {
+        /// A [`FrameBench`]: the way to one from outside the crate, as this module is not reachable
+        /// by path. Not API.
+        #[doc(hidden)]
+        pub fn frame_bench() -> FrameBench {
+            FrameBench::new()
         }
     }
 }

@@ -11,6 +11,7 @@ use crate::units::{Vec3, clamp_norm};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Events(pub u32);
 
+/// cbindgen:ignore
 impl Events {
     /// The desired value was NaN or infinite and was replaced by zero.
     pub const NOT_FINITE: u32 = 1;

@@ -1,0 +1,237 @@
+//! Benchmarks of the servo-path hot spots: a device exchange (built in, and through the C ABI of a
+//! plugin file), one tick of a full teleoperation system, the per-tick statistics, and the channel
+//! (message coding, the delay line, the sealed UDP frame).
+//!
+//! `cargo build --release -p haptix-sim-plugin` first: the C-ABI benchmark loads the sim plugin
+//! file from `target/release` and is skipped, with a message, when it is missing or stale.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use haptix::channel::{DelayLine, DelayLineConfig, Inbox, Link, Message, UdpLink};
+use haptix::device::{Device, MasterCommand, master_of};
+use haptix::plugin::{LoadedPlugin, Plugin};
+use haptix::render::direct::{DirectMaster, DirectSlave};
+use haptix::servo::{
+    Histogram, MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick,
+};
+use haptix::{FrameMap, Vec3};
+
+const DT: f64 = 1e-3;
+
+const MASTER_CONFIG: &str = r#"[master]
+operator = { kind = "hand", stiffness = 200.0, damping = 10.0, path = { kind = "sine", center = [0, 0, -0.005], axis = [0, 0, 1], amplitude = 0.01, frequency = 1.0 } }"#;
+const SLAVE_CONFIG: &str = "seed = 5\n[slave]\nenvironment = { kind = \"wall\", point = [0, 0, -0.01], normal = [0, 0, 1], stiffness = 500.0, damping = 2.0 }";
+
+/// The sim plugin file of this build profile, or why it cannot be used.
+fn sim_plugin_file() -> Result<PathBuf, String> {
+    let expected = haptix_tests::artifact_dir().join(format!(
+        "{}haptix_sim_plugin{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    ));
+    if !expected.is_file() {
+        return Err(format!(
+            "{} is missing: run `cargo build --release -p haptix-sim-plugin` first",
+            expected.display()
+        ));
+    }
+    // `sim_plugin` also refuses a file older than its sources; turn that panic into a skip.
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let found = std::panic::catch_unwind(haptix_tests::sim_plugin);
+    std::panic::set_hook(hook);
+    found.map_err(|e| {
+        e.downcast_ref::<String>()
+            .cloned()
+            .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "the sim plugin file cannot be used".into())
+    })
+}
+
+fn started(mut device: Box<dyn Device>) -> Box<dyn Device> {
+    device.start(1000.0).expect("start");
+    device
+}
+
+fn exchange_bench(c: &mut Criterion, name: &str, device: &mut dyn Device) {
+    let master = master_of(device).expect("a master");
+    let command = MasterCommand {
+        force: Vec3::new(0.0, 0.0, 0.5),
+    };
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            black_box(
+                master
+                    .exchange(Some(black_box(&command)))
+                    .expect("exchange"),
+            )
+        })
+    });
+}
+
+fn device(c: &mut Criterion) {
+    let mut built_in = started(haptix_sim::SimPlugin.open("master", "").expect("open"));
+    exchange_bench(c, "device/exchange_rust", built_in.as_mut());
+
+    match sim_plugin_file() {
+        Ok(path) => {
+            let file = LoadedPlugin::load(&path).expect("load the sim plugin file");
+            let mut loaded = started(file.open("master", "").expect("open"));
+            exchange_bench(c, "device/exchange_c_abi", loaded.as_mut());
+        }
+        Err(why) => println!(
+            "skipping device/exchange_c_abi: {why} \
+             (for benchmarks: `cargo build --release -p haptix-sim-plugin`)"
+        ),
+    }
+}
+
+/// Both sides of a teleoperation system in one task, ticked in turn as `simulate` would.
+struct System {
+    master: MasterSide,
+    slave: SlaveSide,
+    index: u64,
+}
+
+impl System {
+    fn new() -> System {
+        let master = started(
+            haptix_sim::SimPlugin
+                .open("master", MASTER_CONFIG)
+                .expect("open"),
+        );
+        let slave = started(
+            haptix_sim::SimPlugin
+                .open("slave", SLAVE_CONFIG)
+                .expect("open"),
+        );
+        let (m_end, s_end) = DelayLine::pair(DelayLineConfig::constant(0.02)).expect("delay line");
+        let master = MasterSide::new(
+            master,
+            Box::new(DirectMaster::new(FrameMap::IDENTITY)),
+            Box::new(m_end),
+            MasterSideConfig::default(),
+        )
+        .expect("master side");
+        let slave = SlaveSide::new(
+            slave,
+            Box::new(DirectSlave::new(FrameMap::IDENTITY)),
+            Box::new(s_end),
+            SlaveSideConfig::default(),
+        )
+        .expect("slave side");
+        System {
+            master,
+            slave,
+            index: 0,
+        }
+    }
+
+    fn tick(&mut self) {
+        let tick = Tick {
+            index: self.index,
+            t: self.index as f64 * DT,
+            dt: DT,
+            lateness: 0.0,
+            watchdog: 0,
+        };
+        self.index += 1;
+        black_box(ServoTask::tick(&mut self.master, &tick));
+        black_box(ServoTask::tick(&mut self.slave, &tick));
+    }
+}
+
+fn tick(c: &mut Criterion) {
+    let mut system = System::new();
+    // Past the delay: messages flow both ways, the slave is in and out of contact.
+    for _ in 0..1000 {
+        system.tick();
+    }
+    c.bench_function("tick/direct_master_slave", |b| b.iter(|| system.tick()));
+    assert!(
+        system.master.error().is_none() && system.slave.error().is_none(),
+        "{:?} {:?}",
+        system.master.error(),
+        system.slave.error()
+    );
+}
+
+fn servo(c: &mut Criterion) {
+    let histogram = Histogram::new();
+    let mut ns = 1_000_000u64;
+    c.bench_function("servo/histogram_record", |b| {
+        b.iter(|| {
+            // Periods around 1 ms with some spread, so different buckets are hit.
+            ns = 1_000_000 + (ns.wrapping_mul(6364136223846793005).wrapping_add(1) >> 50);
+            histogram.record(black_box(ns));
+        })
+    });
+    black_box(histogram.count());
+}
+
+fn slave_state(t: f64) -> Message {
+    Message::SlaveState {
+        t,
+        position: Vec3::new(0.01, -0.02, 0.03),
+        velocity: Vec3::new(0.1, 0.0, -0.1),
+        force: Vec3::new(0.0, 0.0, 2.5),
+    }
+}
+
+fn channel(c: &mut Criterion) {
+    let m = slave_state(1.25);
+    c.bench_function("channel/message_encode_decode", |b| {
+        b.iter(|| {
+            let mut buf = [0u8; Message::MAX_ENCODED];
+            let n = black_box(&m).encode(&mut buf);
+            black_box(Message::decode(black_box(&buf[..n])).expect("decode"))
+        })
+    });
+
+    let (mut a, mut z) = DelayLine::pair(DelayLineConfig::constant(0.02)).expect("delay line");
+    let mut inbox = Inbox::new();
+    let mut k = 0u64;
+    let mut step = |a: &mut dyn Link, z: &mut dyn Link, inbox: &mut Inbox| {
+        let now = k as f64 * DT;
+        k += 1;
+        a.send(now, &slave_state(now)).expect("send");
+        inbox.clear();
+        z.receive(now, inbox).expect("receive");
+    };
+    // Steady state: 20 messages in flight, one delivered per call.
+    for _ in 0..100 {
+        step(&mut a, &mut z, &mut inbox);
+    }
+    assert_eq!(inbox.len(), 1, "one message due per tick");
+    c.bench_function("channel/delay_line_send_receive", |b| {
+        b.iter(|| {
+            step(&mut a, &mut z, &mut inbox);
+            black_box(&inbox);
+        })
+    });
+    assert_eq!(inbox.len(), 1, "still one message due per tick");
+
+    let mut frames = UdpLink::frame_bench();
+    assert_eq!(frames.seal_open(&m), m);
+    c.bench_function("channel/udp_seal_open", |b| {
+        b.iter(|| black_box(frames.seal_open(black_box(&m))))
+    });
+}
+
+fn config() -> Criterion {
+    // About 3 s a benchmark: the whole run stays well under two minutes on two cores.
+    Criterion::default()
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(2))
+        .sample_size(50)
+}
+
+criterion_group! {
+    name = hot_paths;
+    config = config();
+    targets = device, tick, servo, channel
+}
+criterion_main!(hot_paths);

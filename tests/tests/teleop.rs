@@ -1,0 +1,138 @@
+//! The two-process teleop example end to end on loopback: key generation, authenticated session,
+//! direct force feedback against the simulated wall, a CSV recording on the master and an MCAP
+//! recording on the slave, both read back. Bounded: 2.5 s of loops.
+
+use std::process::{Command, Stdio};
+
+use haptix::record::{Side, read_csv, read_mcap};
+use haptix_tests::example_binary;
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn master_and_slave_processes_teleoperate_and_record() {
+    let teleop = example_binary("teleop");
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("session.key");
+    let st = Command::new(&teleop)
+        .args(["keygen", "--out"])
+        .arg(&key)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    // keygen never overwrites a key.
+    let again = Command::new(&teleop)
+        .args(["keygen", "--out"])
+        .arg(&key)
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+
+    let addr = format!("127.0.0.1:{}", free_port());
+    let (m_rec, s_rec) = (dir.path().join("master.csv"), dir.path().join("slave.mcap"));
+    let common = [
+        "--duration",
+        "2.5",
+        "--no-realtime",
+        "--status-every",
+        "0.5",
+        "--key-file",
+    ];
+    let master = Command::new(&teleop)
+        .args(["master", "--listen", &addr])
+        .args(common)
+        .arg(&key)
+        .arg("--record")
+        .arg(&m_rec)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let slave = Command::new(&teleop)
+        .args(["slave", "--connect", &addr, "--bind", "127.0.0.1:0"])
+        .args(common)
+        .arg(&key)
+        .arg("--record")
+        .arg(&s_rec)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (m, s) = (
+        master.wait_with_output().unwrap(),
+        slave.wait_with_output().unwrap(),
+    );
+    let (m_log, s_log) = (
+        String::from_utf8_lossy(&m.stderr),
+        String::from_utf8_lossy(&s.stderr),
+    );
+    assert!(
+        m.status.success() && s.status.success(),
+        "master:\n{m_log}\nslave:\n{s_log}"
+    );
+    assert!(m_log.contains("stopped, forces zeroed"), "{m_log}");
+    assert!(
+        m_log.contains("rtt"),
+        "status line shows the round trip: {m_log}"
+    );
+
+    let master_rows = read_csv(&m_rec).unwrap();
+    let slave_rows = read_mcap(&s_rec).unwrap();
+    assert!(
+        master_rows.len() > 2000 && slave_rows.len() > 2000,
+        "{} {}",
+        master_rows.len(),
+        slave_rows.len()
+    );
+    assert!(master_rows.iter().all(|r| r.side == Side::Master));
+    assert!(slave_rows.iter().all(|r| r.side == Side::Slave));
+    // The slave followed the master down into the wall 10 mm below, and the master felt it.
+    let deepest = slave_rows.iter().map(|r| r.position.z).fold(0.0, f64::min);
+    assert!(deepest < -0.0105, "slave reached {deepest} m");
+    let felt = master_rows
+        .iter()
+        .map(|r| r.force_measured.z)
+        .fold(0.0, f64::max);
+    assert!(felt > 0.5, "master rendered {felt} N");
+    // Before the slave connected the channel was silent, and the master's force was zero then.
+    assert_eq!(master_rows[0].force_applied, haptix::Vec3::ZERO);
+    assert_ne!(
+        master_rows[0].safety & haptix::servo::Events::CHANNEL_SILENT,
+        0
+    );
+}
+
+#[test]
+fn bad_arguments_fail_with_a_clear_message() {
+    let teleop = example_binary("teleop");
+    let dir = tempfile::tempdir().unwrap();
+    let bad_key = dir.path().join("bad.key");
+    std::fs::write(&bad_key, "0123").unwrap();
+    let out = Command::new(&teleop)
+        .args([
+            "master",
+            "--listen",
+            "127.0.0.1:0",
+            "--duration",
+            "0.1",
+            "--key-file",
+        ])
+        .arg(&bad_key)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("64 hex digits"), "{err}");
+    let out = Command::new(&teleop)
+        .args(["slave", "--connect", "127.0.0.1:9", "--key-file"])
+        .arg(dir.path().join("missing.key"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.key"));
+}
