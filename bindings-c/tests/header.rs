@@ -28,7 +28,9 @@ fn header_is_fresh() {
 
 #[test]
 fn every_name_is_prefixed() {
-    let header = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("include/haptix.h")).unwrap();
+    let header =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("include/haptix.h"))
+            .unwrap();
     for line in header.lines() {
         let line = line.trim_start();
         let name = if let Some(rest) = line.strip_prefix("#define ") {
