@@ -282,10 +282,12 @@ impl Master for SimDevice {
         }
         self.running()?;
         let dt = self.dt;
+        let fingertip = self.fingertip.as_ref().map_or(Vec3::ZERO, |(f, _)| f.rendered);
         let (m, first) = self
             .master
             .as_mut()
             .ok_or_else(|| Error::Unsupported("no master role".into()))?;
+        m.fingertip = fingertip;
         if !std::mem::take(first) {
             m.step(dt);
         }

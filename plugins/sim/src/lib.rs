@@ -19,7 +19,7 @@ mod models;
 
 pub use config::SimConfig;
 pub use device::{DEVICES, SimDevice};
-pub use models::Operator;
+pub use models::{HandInput, Operator};
 
 /// The sim plugin: offers the devices of [`DEVICES`].
 #[derive(Debug, Default, Clone, Copy)]

@@ -14,18 +14,34 @@ use crate::config::{FingertipConfig, MasterConfig, OperatorConfig, SlaveConfig};
 /// environments and fast position loops stay well inside the explicit integrator's stability region.
 const MAX_SUBSTEP: f64 = 2.5e-4;
 
+/// What the operator's hand can sense at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HandInput {
+    /// Time since the device started (s).
+    pub t: f64,
+    /// Handle position (m).
+    pub position: Vec3,
+    /// Handle velocity (m/s).
+    pub velocity: Vec3,
+    /// The force the device applies to the handle now (N): the kinesthetic percept.
+    pub device_force: Vec3,
+    /// The force a fingertip display on the same device renders now (N, fingertip frame): the
+    /// cutaneous percept. Zero without one.
+    pub fingertip_force: Vec3,
+}
+
 /// The operator's hand on a simulated master: returns the force the hand applies to the handle.
 ///
 /// Implement it for operators that react to what they feel; the configured [`OperatorConfig`] is an
-/// impedance-coupled hand on a scripted path.
+/// impedance-coupled hand on a scripted path. Called at every integration substep on the servo
+/// thread: it must not allocate or block.
 pub trait Operator: Send {
-    /// The hand force (N) at time `t` (s) on a handle at `position` (m) moving at `velocity` (m/s)
-    /// while the device applies `device_force` (N).
-    fn hand_force(&mut self, t: f64, position: Vec3, velocity: Vec3, device_force: Vec3) -> Vec3;
+    /// The hand force (N) for what the hand senses now.
+    fn hand_force(&mut self, input: &HandInput) -> Vec3;
 }
 
 impl Operator for OperatorConfig {
-    fn hand_force(&mut self, t: f64, position: Vec3, velocity: Vec3, _device_force: Vec3) -> Vec3 {
+    fn hand_force(&mut self, input: &HandInput) -> Vec3 {
         match self {
             OperatorConfig::None => Vec3::ZERO,
             OperatorConfig::Hand {
@@ -33,8 +49,8 @@ impl Operator for OperatorConfig {
                 damping,
                 path,
             } => {
-                let (x, v) = path.at(t);
-                *stiffness * (x - position) + *damping * (v - velocity)
+                let (x, v) = path.at(input.t);
+                *stiffness * (x - input.position) + *damping * (v - input.velocity)
             }
         }
     }
@@ -74,6 +90,8 @@ pub(crate) struct MasterModel {
     pub(crate) v: Vec3,
     /// The force applied over the coming sample (N), already clamped.
     pub(crate) force: Vec3,
+    /// The fingertip display's rendered force on the same hand (N), for the operator's percept.
+    pub(crate) fingertip: Vec3,
 }
 
 impl MasterModel {
@@ -87,6 +105,7 @@ impl MasterModel {
             x,
             v: Vec3::ZERO,
             force: Vec3::ZERO,
+            fingertip: Vec3::ZERO,
         }
     }
 
@@ -100,7 +119,13 @@ impl MasterModel {
     pub(crate) fn step(&mut self, dt: f64) {
         let (n, h) = substeps(dt);
         for _ in 0..n {
-            let hand = self.operator.hand_force(self.t, self.x, self.v, self.force);
+            let hand = self.operator.hand_force(&HandInput {
+                t: self.t,
+                position: self.x,
+                velocity: self.v,
+                device_force: self.force,
+                fingertip_force: self.fingertip,
+            });
             let a = (self.force + hand - self.cfg.damping * self.v) / self.cfg.mass;
             self.v += a * h;
             self.x += self.v * h;
