@@ -45,7 +45,7 @@ use std::time::{Duration, Instant};
 use chacha20poly1305::aead::{AeadInPlace, KeyInit};
 use chacha20poly1305::{ChaCha20Poly1305, Key, Nonce, Tag};
 
-use crate::channel::{Inbox, Link, LinkStats, Message};
+use crate::channel::{Inbox, Link, LinkStats, Message, SeqWindow, Seen};
 use crate::error::{Error, Result};
 
 /// Length of the pre-shared key in bytes.
@@ -289,49 +289,6 @@ fn open<'a>(
     }
 }
 
-/// Sliding-window replay protection (64 frames) with loss and reorder counting.
-#[derive(Debug, Default, Clone, Copy)]
-struct Window {
-    highest: u64,
-    bits: u64,
-}
-
-enum Seen {
-    New { gap: u64 },
-    Late,
-    Replay,
-}
-
-impl Window {
-    fn check(&self, seq: u64) -> Seen {
-        if seq == 0 {
-            return Seen::Replay;
-        }
-        if seq > self.highest {
-            return Seen::New {
-                gap: seq - self.highest - 1,
-            };
-        }
-        let back = self.highest - seq;
-        if back >= 64 || self.bits & (1 << back) != 0 {
-            Seen::Replay
-        } else {
-            Seen::Late
-        }
-    }
-
-    fn accept(&mut self, seq: u64) {
-        if seq > self.highest {
-            let shift = seq - self.highest;
-            self.bits = if shift >= 64 { 0 } else { self.bits << shift };
-            self.bits |= 1;
-            self.highest = seq;
-        } else {
-            self.bits |= 1 << (self.highest - seq);
-        }
-    }
-}
-
 struct Session {
     id: u64,
     send: ChaCha20Poly1305,
@@ -339,7 +296,7 @@ struct Session {
     send_dir: u32,
     recv_dir: u32,
     next_seq: u64,
-    window: Window,
+    window: SeqWindow,
     confirmed: bool,
 }
 
@@ -368,7 +325,7 @@ impl Session {
             send_dir,
             recv_dir,
             next_seq: 1,
-            window: Window::default(),
+            window: SeqWindow::default(),
             confirmed: false,
         }
     }
@@ -820,25 +777,6 @@ mod tests {
         assert_eq!(parse_key(hex).unwrap()[1], 0x11);
         assert!(parse_key(&hex[1..]).is_err());
         assert!(parse_key(&hex.replace('0', "g")).is_err());
-    }
-
-    #[test]
-    fn window_rejects_replays_and_counts_gaps() {
-        let mut w = Window::default();
-        assert!(matches!(w.check(0), Seen::Replay));
-        for s in [1, 2, 3] {
-            assert!(matches!(w.check(s), Seen::New { gap: 0 }));
-            w.accept(s);
-        }
-        assert!(matches!(w.check(2), Seen::Replay));
-        assert!(matches!(w.check(6), Seen::New { gap: 2 }));
-        w.accept(6);
-        assert!(matches!(w.check(4), Seen::Late));
-        w.accept(4);
-        assert!(matches!(w.check(4), Seen::Replay));
-        w.accept(100);
-        assert!(matches!(w.check(36), Seen::Replay), "older than the window");
-        assert!(matches!(w.check(37), Seen::Late));
     }
 
     #[test]
