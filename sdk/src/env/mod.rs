@@ -5,6 +5,9 @@
 
 use crate::units::Vec3;
 
+pub mod god_object;
+pub mod needle;
+
 /// A virtual environment touched by a tool. `[servo]`: `step` never allocates or blocks.
 pub trait Environment: Send {
     /// Advances the environment by `dt` (s) with the tool at `position` (m) moving at `velocity` (m/s),

@@ -7,14 +7,16 @@
 //! passes the outputs through the safety layer to the devices and the messages to the channel.
 //! Simulations, the two-process teleop and the C API all run the same halves.
 //!
-//! Pipelines here: [`direct`] (direct force feedback, the baseline). The passivity and predictive
-//! pipelines plug into the same interface.
+//! Pipelines here: [`direct`] (direct force feedback, the baseline) and [`passivity`] (the two-layer
+//! passivity pipeline with energy tanks and cutaneous compensation, or TDPA).
 
 use crate::channel::Message;
 use crate::device::{CutaneousState, MasterState, SlaveCommand, SlaveState};
 use crate::units::Vec3;
 
 pub mod direct;
+pub mod passivity;
+pub mod filter;
 
 /// Messages a half may send in one tick: a fixed-capacity buffer, so sending never allocates.
 pub type Outbox = arrayvec::ArrayVec<Message, OUTBOX_CAPACITY>;
@@ -29,7 +31,8 @@ pub struct MasterContext<'a> {
     pub t: f64,
     /// Tick period (s).
     pub dt: f64,
-    /// The master's state read this tick.
+    /// The master's state read this tick; `master.force` is the force applied from this tick on
+    /// (the previous tick's output after the safety layer).
     pub master: &'a MasterState,
     /// The cutaneous display's state read this tick, when there is one.
     pub cutaneous: Option<&'a CutaneousState>,
@@ -55,6 +58,10 @@ pub struct SlaveContext<'a> {
     pub dt: f64,
     /// The slave's state read this tick.
     pub slave: &'a SlaveState,
+    /// The command applied at this tick's exchange, after the safety layer (the previous tick's
+    /// output, possibly clamped or replaced by a hold): what the slave actually does over the
+    /// coming sample.
+    pub applied: SlaveCommand,
     /// Messages from the master half delivered this tick, oldest first.
     pub inbox: &'a [Message],
     /// Messages to send to the master half.

@@ -485,6 +485,7 @@ impl SlaveSide {
             t: tick.t,
             dt: tick.dt,
             slave: &state,
+            applied: command,
             inbox: &self.inbox,
             outbox: &mut self.outbox,
             command: SlaveCommand::Hold,

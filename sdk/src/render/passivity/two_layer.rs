@@ -1,0 +1,261 @@
+//! The two halves of the passivity pipeline. See the [module docs](super).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::channel::Message;
+use crate::error::Result;
+use crate::render::passivity::tank::{EnergyTank, TankProbe};
+use crate::render::passivity::{Feedback, Layer, PassivityConfig, gamma, tdpa};
+use crate::render::{MasterContext, MasterHalf, SlaveContext, SlaveHalf, post};
+use crate::units::Vec3;
+use crate::SlaveCommand;
+
+/// The forces of one tick of a half, published for tests and displays (no locks).
+#[derive(Debug, Default)]
+pub struct SplitProbe {
+    slots: [AtomicU64; 12],
+}
+
+/// One tick's force split (N): transparency layer, passivity layer, tank-level controller, cut.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Split {
+    /// The transparency layer's force.
+    pub tau_tl: Vec3,
+    /// What the passivity layer let through.
+    pub tau_pl: Vec3,
+    /// The tank-level controller's force (master only).
+    pub tau_tlc: Vec3,
+    /// The cut, `tau_tl - tau_pl` (master: what goes to the fingertip).
+    pub tau_c: Vec3,
+}
+
+impl SplitProbe {
+    fn publish(&self, s: &Split) {
+        let vals = [s.tau_tl, s.tau_pl, s.tau_tlc, s.tau_c];
+        for (i, v) in vals.iter().enumerate() {
+            for (j, x) in v.to_array().into_iter().enumerate() {
+                self.slots[3 * i + j].store(x.to_bits(), Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// The last published split.
+    pub fn read(&self) -> Split {
+        let v = |i: usize| Vec3::from_array([0, 1, 2].map(|j| f64::from_bits(self.slots[3 * i + j].load(Ordering::Relaxed))));
+        Split { tau_tl: v(0), tau_pl: v(1), tau_tlc: v(2), tau_c: v(3) }
+    }
+}
+
+/// The master half: renders the delayed slave force through the passivity layer and sends the cut to
+/// the fingertip display.
+#[derive(Debug)]
+pub struct PassivityMaster {
+    cfg: PassivityConfig,
+    tank: EnergyTank,
+    tank_probe: Arc<TankProbe>,
+    split_probe: Arc<SplitProbe>,
+    feedback: Vec3,
+    prev: Option<(Vec3, Vec3)>,
+}
+
+impl PassivityMaster {
+    /// The master half for `cfg`.
+    pub fn new(cfg: PassivityConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(PassivityMaster {
+            tank: EnergyTank::new(cfg.master_tank, cfg.beta, cfg.tank_max)?,
+            cfg,
+            tank_probe: Arc::new(TankProbe::default()),
+            split_probe: Arc::new(SplitProbe::default()),
+            feedback: Vec3::ZERO,
+            prev: None,
+        })
+    }
+
+    /// The master tank, published every tick.
+    pub fn tank_probe(&self) -> Arc<TankProbe> {
+        self.tank_probe.clone()
+    }
+
+    /// The force split, published every tick.
+    pub fn split_probe(&self) -> Arc<SplitProbe> {
+        self.split_probe.clone()
+    }
+
+    fn uses_tank(&self) -> bool {
+        self.cfg.feedback != Feedback::C && !matches!(self.cfg.layer, Layer::Bypass)
+    }
+}
+
+impl MasterHalf for PassivityMaster {
+    fn tick(&mut self, ctx: &mut MasterContext<'_>) {
+        let uses_tank = self.uses_tank();
+        for m in ctx.inbox {
+            match *m {
+                Message::SlaveState { force, .. } => self.feedback = self.cfg.map.force_to_master(force),
+                Message::Energy { seq, joules, .. } if uses_tank => self.tank.receive(seq, joules),
+                _ => {}
+            }
+        }
+        let (x, v) = (ctx.master.position, ctx.master.velocity);
+        // Exact work of the force the device applied over the last sample (after the safety layer).
+        if let Some((x_prev, f_prev)) = self.prev {
+            self.tank.pay(f_prev.dot(x - x_prev));
+        }
+        self.prev = Some((x, ctx.master.force));
+        if uses_tank && let Some(p) = self.tank.emit(ctx.t) {
+            post(ctx.outbox, p);
+        }
+        let h = self.tank.energy();
+        let tau_tl = self.feedback;
+        let mut split = Split { tau_tl, ..Default::default() };
+        let mut scale = 1.0;
+        if self.cfg.feedback == Feedback::C {
+            split.tau_c = tau_tl;
+        } else {
+            split.tau_pl = match self.cfg.layer {
+                Layer::TwoLayer => {
+                    scale = gamma(tau_tl, v, h, ctx.dt, self.cfg.master_mass);
+                    scale * tau_tl
+                }
+                Layer::Tdpa(c) => {
+                    let (f, a) = tdpa::correct(&c, tau_tl, v, h, ctx.dt);
+                    scale = a;
+                    f
+                }
+                Layer::Bypass => tau_tl,
+            };
+            if uses_tank && h < self.cfg.tank_desired {
+                split.tau_tlc = -self.cfg.alpha * (self.cfg.tank_desired - h) * v;
+            }
+            split.tau_c = tau_tl - split.tau_pl;
+            ctx.force = split.tau_pl + split.tau_tlc;
+        }
+        let mut clipped = 0.0;
+        if self.cfg.feedback != Feedback::K {
+            let (render, clip) = self.cfg.cutaneous.map(split.tau_c);
+            ctx.fingertip_force = render;
+            clipped = clip.length();
+        }
+        post(ctx.outbox, Message::MasterState { t: ctx.t, position: x, velocity: v });
+        ctx.aux = [h, scale, split.tau_c.length(), clipped];
+        self.tank_probe.publish(&self.tank);
+        self.split_probe.publish(&split);
+    }
+
+    fn aux_names(&self) -> [&'static str; 4] {
+        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) { "tdpa_damping" } else { "gamma" };
+        ["tank_energy", second, "tau_c_norm", "tau_c_clipped"]
+    }
+}
+
+/// The slave half: a force-position transparency layer (PD on the delayed master position) through
+/// the passivity layer; the slave is force-driven.
+#[derive(Debug)]
+pub struct PassivitySlave {
+    cfg: PassivityConfig,
+    tank: EnergyTank,
+    tank_probe: Arc<TankProbe>,
+    split_probe: Arc<SplitProbe>,
+    target: Option<(Vec3, Vec3)>,
+    prev: Option<(Vec3, Vec3)>,
+}
+
+impl PassivitySlave {
+    /// The slave half for `cfg`.
+    pub fn new(cfg: PassivityConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(PassivitySlave {
+            tank: EnergyTank::new(cfg.slave_tank, cfg.beta, cfg.tank_max)?,
+            cfg,
+            tank_probe: Arc::new(TankProbe::default()),
+            split_probe: Arc::new(SplitProbe::default()),
+            target: None,
+            prev: None,
+        })
+    }
+
+    /// The slave tank, published every tick.
+    pub fn tank_probe(&self) -> Arc<TankProbe> {
+        self.tank_probe.clone()
+    }
+
+    /// The force split, published every tick.
+    pub fn split_probe(&self) -> Arc<SplitProbe> {
+        self.split_probe.clone()
+    }
+
+    fn uses_tank(&self) -> bool {
+        self.cfg.feedback != Feedback::C && !matches!(self.cfg.layer, Layer::Bypass)
+    }
+}
+
+impl SlaveHalf for PassivitySlave {
+    fn tick(&mut self, ctx: &mut SlaveContext<'_>) {
+        let uses_tank = self.uses_tank();
+        for m in ctx.inbox {
+            match *m {
+                Message::MasterState { position, velocity, .. } => {
+                    self.target = Some((self.cfg.map.position_to_slave(position), self.cfg.map.velocity_to_slave(velocity)));
+                }
+                Message::Energy { seq, joules, .. } if uses_tank => self.tank.receive(seq, joules),
+                _ => {}
+            }
+        }
+        let (x, v) = (ctx.slave.position, ctx.slave.velocity);
+        // The slave is force-driven: the applied force is the command the device got. While the
+        // safety layer holds it, its own position loop acts and no work is charged here.
+        let applied = match ctx.applied {
+            SlaveCommand::Force(f) => f,
+            _ => Vec3::ZERO,
+        };
+        if let Some((x_prev, f_prev)) = self.prev {
+            self.tank.pay(f_prev.dot(x - x_prev));
+        }
+        self.prev = Some((x, applied));
+        if uses_tank && let Some(p) = self.tank.emit(ctx.t) {
+            post(ctx.outbox, p);
+        }
+        let h = self.tank.energy();
+        let mut split = Split::default();
+        let mut scale = 1.0;
+        match self.target {
+            None => ctx.command = SlaveCommand::Hold,
+            Some((xt, vt)) => {
+                let tau_tl = self.cfg.kp * (xt - x) + self.cfg.kd * (vt - v);
+                split.tau_tl = tau_tl;
+                split.tau_pl = if !uses_tank {
+                    tau_tl
+                } else {
+                    match self.cfg.layer {
+                        Layer::TwoLayer => {
+                            scale = gamma(tau_tl, v, h, ctx.dt, self.cfg.slave_mass);
+                            scale * tau_tl
+                        }
+                        Layer::Tdpa(c) => {
+                            let (f, a) = tdpa::correct(&c, tau_tl, v, h, ctx.dt);
+                            scale = a;
+                            f
+                        }
+                        Layer::Bypass => tau_tl,
+                    }
+                };
+                split.tau_c = tau_tl - split.tau_pl;
+                ctx.command = SlaveCommand::Force(split.tau_pl);
+            }
+        }
+        post(
+            ctx.outbox,
+            Message::SlaveState { t: ctx.t, position: x, velocity: v, force: ctx.slave.contact_force },
+        );
+        ctx.aux = [h, scale, split.tau_tl.length(), 0.0];
+        self.tank_probe.publish(&self.tank);
+        self.split_probe.publish(&split);
+    }
+
+    fn aux_names(&self) -> [&'static str; 4] {
+        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) { "tdpa_damping" } else { "gamma" };
+        ["tank_energy", second, "tau_tl_norm", ""]
+    }
+}
