@@ -268,7 +268,8 @@ mod tests {
         let f_out = n.step(dt, Vec3::new(0.0, 0.0, x), Vec3::new(0.0, 0.0, -0.01));
         assert!((f_in.z + 0.007).abs() < 1e-12 && (f_out.z - 0.007).abs() < 1e-12);
         // Out above the surface: no contact, and the next contact must be punctured again.
-        for _ in 0..20_000 {
+        // The slow mode of M_t s^2 + B_t s + K_t has a time constant of 2.3 s: give it 20 s.
+        for _ in 0..80_000 {
             n.step(dt, Vec3::new(0.0, 0.0, -0.01), Vec3::ZERO);
         }
         assert_eq!(n.condition(), NeedleCondition::NoContact);
