@@ -16,6 +16,7 @@ use haptix::{Device, Result};
 pub mod config;
 mod device;
 mod models;
+pub mod needle_operator;
 
 pub use config::SimConfig;
 pub use device::{DEVICES, SimDevice};

@@ -5,6 +5,7 @@
 
 use crate::units::Vec3;
 
+pub mod foam;
 pub mod god_object;
 pub mod needle;
 

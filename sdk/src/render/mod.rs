@@ -17,6 +17,7 @@ use crate::units::Vec3;
 pub mod direct;
 pub mod passivity;
 pub mod filter;
+pub mod predictive;
 
 /// Messages a half may send in one tick: a fixed-capacity buffer, so sending never allocates.
 pub type Outbox = arrayvec::ArrayVec<Message, OUTBOX_CAPACITY>;

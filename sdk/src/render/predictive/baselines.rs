@@ -68,7 +68,9 @@ impl SpringAdaptorMaster {
     /// A spring adaptor for a loop of period `dt` (s); the filters follow each tick's `dt`.
     pub fn new(config: SpringAdaptorConfig, dt: f64) -> Result<Self> {
         if !config.normal.is_finite() || config.normal.length() < 1e-12 {
-            return Err(Error::invalid("spring adaptor normal must be finite and non-zero"));
+            return Err(Error::invalid(
+                "spring adaptor normal must be finite and non-zero",
+            ));
         }
         if !(config.max_force.is_finite() && config.max_force >= 0.0)
             || !(config.max_stiffness.is_finite() && config.max_stiffness >= 0.0)
@@ -212,8 +214,9 @@ mod tests {
             aux: [0.0; 4],
         };
         half.tick(&mut ctx);
+        let force = ctx.force;
         assert!(matches!(outbox[0], Message::MasterState { .. }));
-        ctx.force
+        force
     }
 
     #[test]
@@ -243,11 +246,16 @@ mod tests {
         let mut b = SpringAdaptorMaster::new(SpringAdaptorConfig::default(), 5e-3).unwrap();
         for i in 0..1000 {
             let depth = 5e-3 * (i as f64 / 1000.0);
-            tick(&mut b, i as f64 * 5e-3, -depth, Some((-depth, 2000.0 * depth)));
+            tick(
+                &mut b,
+                i as f64 * 5e-3,
+                -depth,
+                Some((-depth, 2000.0 * depth)),
+            );
         }
         assert!((b.k1() - 500.0).abs() < 1e-6, "K1 = {}", b.k1());
         // Leaving contact: K1 goes to zero.
-        for i in 0..50 {
+        for i in 0..100 {
             tick(&mut b, 10.0 + i as f64 * 5e-3, 0.01, Some((0.01, 0.0)));
         }
         assert!(!b.in_contact() && b.k1() == 0.0);

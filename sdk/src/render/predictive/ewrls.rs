@@ -219,14 +219,14 @@ mod tests {
     #[test]
     fn refused_samples_leave_the_state_bit_identical() {
         let mut est = Ewrls::new(SVector::<f64, 2>::new(1.0, 2.0), EwrlsConfig::default()).unwrap();
-        est.update(&SVector::new(0.3, 0.7), 1.0);
+        est.update(&SVector::<f64, 2>::new(0.3, 0.7), 1.0);
         let before = est;
         for (phi, y) in [
-            (SVector::new(f64::NAN, 1.0), 1.0),
-            (SVector::new(1.0, f64::INFINITY), 1.0),
-            (SVector::new(1.0, 1.0), f64::NAN),
-            (SVector::new(1.0, 1.0), f64::NEG_INFINITY),
-            (SVector::new(1e200, 1e200), 1.0),
+            (SVector::<f64, 2>::new(f64::NAN, 1.0), 1.0),
+            (SVector::<f64, 2>::new(1.0, f64::INFINITY), 1.0),
+            (SVector::<f64, 2>::new(1.0, 1.0), f64::NAN),
+            (SVector::<f64, 2>::new(1.0, 1.0), f64::NEG_INFINITY),
+            (SVector::<f64, 2>::new(1e200, 1e200), 1.0),
         ] {
             assert!(!est.update(&phi, y));
             assert_eq!(est, before);
@@ -247,18 +247,44 @@ mod tests {
         let mut bounded = Ewrls::new(SVector::<f64, 2>::zeros(), cfg).unwrap();
         let mut free = Ewrls::new(SVector::<f64, 2>::zeros(), EwrlsConfig::default()).unwrap();
         for _ in 0..2000 {
-            bounded.update(&SVector::new(1.0, 0.0), 2.0);
-            free.update(&SVector::new(1.0, 0.0), 2.0);
+            bounded.update(&SVector::<f64, 2>::new(1.0, 0.0), 2.0);
+            free.update(&SVector::<f64, 2>::new(1.0, 0.0), 2.0);
         }
         assert!(bounded.covariance().trace() <= 10.0 + 1e-9);
-        assert!(free.covariance().trace() > 1e4, "{}", free.covariance().trace());
-        assert!((bounded.theta()[0] - 2.0).abs() < 1e-9);
-        assert!(EwrlsConfig { lambda: 1.5, ..Default::default() }.validate().is_err());
-        assert!(EwrlsConfig { p0: 0.0, ..Default::default() }.validate().is_err());
         assert!(
-            EwrlsConfig { trace_bound: Some(-1.0), ..Default::default() }
-                .validate()
-                .is_err()
+            free.covariance().trace() > 1e4,
+            "{}",
+            free.covariance().trace()
+        );
+        // Still learns the excited parameter (at the forgetting rate: error 2 * 0.995^2000 ~ 1e-4).
+        assert!(
+            (bounded.theta()[0] - 2.0).abs() < 1e-3,
+            "{}",
+            bounded.theta()[0]
+        );
+        assert!(
+            EwrlsConfig {
+                lambda: 1.5,
+                ..Default::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            EwrlsConfig {
+                p0: 0.0,
+                ..Default::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            EwrlsConfig {
+                trace_bound: Some(-1.0),
+                ..Default::default()
+            }
+            .validate()
+            .is_err()
         );
     }
 }

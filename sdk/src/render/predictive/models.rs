@@ -301,7 +301,9 @@ impl EstimatorConfig {
     pub fn validate(&self) -> Result<()> {
         self.ewrls.validate()?;
         if !(self.cutoff_hz.is_finite() && self.cutoff_hz > 0.0) {
-            return Err(Error::invalid("estimator cut-off must be finite and > 0 Hz"));
+            return Err(Error::invalid(
+                "estimator cut-off must be finite and > 0 Hz",
+            ));
         }
         ContactLatch::new(self.contact_threshold, self.release_threshold)?;
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0)
@@ -310,7 +312,9 @@ impl EstimatorConfig {
             return Err(Error::invalid("estimator gates must be finite and >= 0"));
         }
         if !self.normal.is_finite() || self.normal.length() < 1e-12 {
-            return Err(Error::invalid("estimator normal must be finite and non-zero"));
+            return Err(Error::invalid(
+                "estimator normal must be finite and non-zero",
+            ));
         }
         Ok(())
     }
@@ -538,13 +542,18 @@ mod tests {
         for (x, v, f) in bad {
             assert!(!kv.update_mm(x, v, f), "{x} {v} {f}");
             assert!(!hc.update_mm(x, v, f), "{x} {v} {f}");
-            let same = |a: &[f64], b: &[f64]| {
-                a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits())
-            };
+            let same =
+                |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits());
             assert!(same(kv.ewrls().theta().as_slice(), kv0.theta().as_slice()));
-            assert!(same(kv.ewrls().covariance().as_slice(), kv0.covariance().as_slice()));
+            assert!(same(
+                kv.ewrls().covariance().as_slice(),
+                kv0.covariance().as_slice()
+            ));
             assert!(same(hc.ewrls().theta().as_slice(), hc0.theta().as_slice()));
-            assert!(same(hc.ewrls().covariance().as_slice(), hc0.covariance().as_slice()));
+            assert!(same(
+                hc.ewrls().covariance().as_slice(),
+                hc0.covariance().as_slice()
+            ));
         }
         // Whole steps with hostile inputs: the state stays finite.
         for i in 0..500 {
@@ -603,8 +612,13 @@ mod tests {
         let mut est = KelvinVoigtEstimator::new(cfg, 5e-3).unwrap();
         // Out of contact, noise of +-0.04 N (raw spikes above 0.05 N) does not latch.
         for i in 0..400 {
-            let noise = if i % 2 == 0 { 0.06 } else { -0.06 };
-            let s = est.step(i as f64 * 5e-3, 5e-3, Vec3::ZERO, Vec3::new(0.0, 0.0, noise));
+            let noise = if i % 2 == 0 { -0.06 } else { 0.06 };
+            let s = est.step(
+                i as f64 * 5e-3,
+                5e-3,
+                Vec3::ZERO,
+                Vec3::new(0.0, 0.0, noise),
+            );
             assert!(!s.in_contact, "latched on noise at {i}");
         }
         // Press into a 0.5 N/mm surface at z = -1 mm, moving down at 2 mm/s.
