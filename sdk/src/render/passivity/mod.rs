@@ -9,7 +9,10 @@
 //!    contact force; slave `tau_TL,s = K_p (x_m(k-d) - x_s) + K_d (v_m(k-d) - v_s)`;
 //! 3. the **passivity layer**: scale `tau_TL` by `gamma` so the predicted work over the next sample,
 //!    `W = tau_TL . (v Ts + tau_TL Ts^2 / (2 m))`, is what the tank can pay (two-layer), or add TDPA
-//!    damping when the tank is overdrawn (TDPA);
+//!    damping when the tank is overdrawn (TDPA). The force decided now is applied from the next
+//!    exchange on (`exchange` takes this tick's command and returns this tick's state), so the
+//!    prediction first reserves the work of the force already committed for the current sample and
+//!    starts from the velocity it leads to ([`plan`]);
 //! 4. on the master, the **tank-level controller** `tau_TLC = -alpha (H_D - H_m) v_m` while
 //!    `H_m < H_D`, and the **cutaneous compensation** `tau_C = tau_TL,m - tau_PL,m`, mapped to the
 //!    fingertip frame, push-only, for the fingertip display.
@@ -35,7 +38,7 @@ mod two_layer;
 pub use cutaneous::CutaneousMap;
 pub use tank::{EnergyTank, TankProbe, TankTotals};
 pub use tdpa::{TdpaConfig, TdpaObserver};
-pub use two_layer::{PassivityMaster, PassivitySlave};
+pub use two_layer::{PassivityMaster, PassivitySlave, Split, SplitProbe};
 
 /// What the operator feels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -168,6 +171,10 @@ impl PassivityConfig {
 
 /// The scaling factor of the passivity layer (8.1 step 6): 0 with an empty tank, `min(1, H / W)` when
 /// the action would take `W > 0` J over the next sample, 1 when it would put energy in.
+///
+/// A force decided at tick k is applied from the next exchange on (one tick of command latency), so
+/// the halves call this through [`plan`], which first reserves the work of the force already
+/// committed for the current sample.
 #[inline]
 pub fn gamma(tau: crate::Vec3, velocity: crate::Vec3, h: f64, dt: f64, mass: f64) -> f64 {
     if h <= 0.0 {
@@ -175,6 +182,18 @@ pub fn gamma(tau: crate::Vec3, velocity: crate::Vec3, h: f64, dt: f64, mass: f64
     }
     let w = tau.dot(velocity * dt + tau * (dt * dt / (2.0 * mass)));
     if w > 0.0 { (h / w).min(1.0) } else { 1.0 }
+}
+
+/// The passivity layer over the command latency: the force `committed` (applied over the current
+/// sample) will take `W_c = F_c . (v Ts + F_c Ts^2 / (2 m))`; what is left of the tank pays for the new
+/// action, predicted from the velocity the committed force leads to. Returns (gamma, energy left
+/// for the new action).
+#[inline]
+pub fn plan(tau: crate::Vec3, committed: crate::Vec3, velocity: crate::Vec3, h: f64, dt: f64, mass: f64) -> (f64, f64) {
+    let w_committed = committed.dot(velocity * dt + committed * (dt * dt / (2.0 * mass)));
+    let h_left = h - w_committed.max(0.0);
+    let v_next = velocity + committed * (dt / mass);
+    (gamma(tau, v_next, h_left, dt, mass), h_left)
 }
 
 /// The default fingertip frame of the 1-DoF needle tasks: the master's -z (the force pushing the

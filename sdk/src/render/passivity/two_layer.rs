@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crate::channel::Message;
 use crate::error::Result;
 use crate::render::passivity::tank::{EnergyTank, TankProbe};
-use crate::render::passivity::{Feedback, Layer, PassivityConfig, gamma, tdpa};
+use crate::render::passivity::{Feedback, Layer, PassivityConfig, plan, tdpa};
 use crate::render::{MasterContext, MasterHalf, SlaveContext, SlaveHalf, post};
 use crate::units::Vec3;
 use crate::SlaveCommand;
@@ -114,13 +114,15 @@ impl MasterHalf for PassivityMaster {
         if self.cfg.feedback == Feedback::C {
             split.tau_c = tau_tl;
         } else {
+            let committed = ctx.master.force;
+            let (g, h_left) = plan(tau_tl, committed, v, h, ctx.dt, self.cfg.master_mass);
             split.tau_pl = match self.cfg.layer {
                 Layer::TwoLayer => {
-                    scale = gamma(tau_tl, v, h, ctx.dt, self.cfg.master_mass);
+                    scale = g;
                     scale * tau_tl
                 }
                 Layer::Tdpa(c) => {
-                    let (f, a) = tdpa::correct(&c, tau_tl, v, h, ctx.dt);
+                    let (f, a) = tdpa::correct(&c, tau_tl, v, h_left, ctx.dt);
                     scale = a;
                     f
                 }
@@ -225,16 +227,17 @@ impl SlaveHalf for PassivitySlave {
             Some((xt, vt)) => {
                 let tau_tl = self.cfg.kp * (xt - x) + self.cfg.kd * (vt - v);
                 split.tau_tl = tau_tl;
+                let (g, h_left) = plan(tau_tl, applied, v, h, ctx.dt, self.cfg.slave_mass);
                 split.tau_pl = if !uses_tank {
                     tau_tl
                 } else {
                     match self.cfg.layer {
                         Layer::TwoLayer => {
-                            scale = gamma(tau_tl, v, h, ctx.dt, self.cfg.slave_mass);
+                            scale = g;
                             scale * tau_tl
                         }
                         Layer::Tdpa(c) => {
-                            let (f, a) = tdpa::correct(&c, tau_tl, v, h, ctx.dt);
+                            let (f, a) = tdpa::correct(&c, tau_tl, v, h_left, ctx.dt);
                             scale = a;
                             f
                         }

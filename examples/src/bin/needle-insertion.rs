@@ -1,0 +1,312 @@
+//! The needle-insertion experiments (DESIGN 8.1-8.3, 8.8): a simulated user study of kinesthetic (K),
+//! cutaneous (C) and combined (KC) feedback through the two-layer passivity pipeline.
+//!
+//! 9 simulated subjects x 6 trials per condition, in randomised order per subject. Per condition it
+//! prints the mean and standard deviation over subjects of their average peak penetration into the
+//! forbidden region (mm) and the mean completion time, then a one-way repeated-measures ANOVA with
+//! Bonferroni-corrected paired comparisons. Defaults reproduce Experiment 2 (0.2 s delay each way).
+//!
+//! ```sh
+//! cargo run --release -p haptix-examples --bin needle-insertion
+//! cargo run --release -p haptix-examples --bin needle-insertion -- --experiment 1 --json exp1.json
+//! cargo run --release -p haptix-examples --bin needle-insertion -- --bypass-passivity
+//! ```
+
+use std::path::PathBuf;
+
+use clap::{Parser, ValueEnum};
+use haptix::render::passivity::{Feedback, Layer, TdpaConfig};
+use haptix_examples::needle::{TrialResult, TrialSpec, run_trial};
+use haptix_examples::stats::{Paired, RmAnova, bonferroni_pairs, mean_sd, rm_anova};
+use haptix_sim::needle_operator::NeedleSubject;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
+enum Experiment {
+    /// Experiment 1: no transmission delay (one tick).
+    #[value(name = "1")]
+    One,
+    /// Experiment 2: 0.2 s each way.
+    #[value(name = "2")]
+    Two,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
+enum PassivityLayer {
+    /// The two-layer energy-tank controller.
+    TwoLayer,
+    /// Time-domain passivity (observer and damping controller).
+    Tdpa,
+}
+
+/// Simulated needle-insertion user study.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Which experiment.
+    #[arg(long, value_enum, default_value = "2")]
+    experiment: Experiment,
+    /// Simulated subjects.
+    #[arg(long, default_value_t = 9)]
+    subjects: usize,
+    /// Trials per subject and condition.
+    #[arg(long, default_value_t = 6)]
+    trials: usize,
+    /// Seed of the subjects and their trial variation.
+    #[arg(long, default_value_t = 2013)]
+    seed: u64,
+    /// The passivity layer.
+    #[arg(long, value_enum, default_value = "two-layer")]
+    layer: PassivityLayer,
+    /// Run the desired force straight through (no passivity layer) and report the energy the loop
+    /// generated and whether it went unstable.
+    #[arg(long)]
+    bypass_passivity: bool,
+    /// Write every number to this JSON file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Serialize)]
+struct ConditionSummary {
+    condition: &'static str,
+    /// Mean over subjects of each subject's average peak penetration (mm).
+    penetration_mean_mm: f64,
+    /// Standard deviation over subjects (mm).
+    penetration_sd_mm: f64,
+    /// Mean completion time over all trials (s).
+    completion_mean_s: f64,
+    completion_sd_s: f64,
+    /// Trials that ended by the time limit instead of the operator.
+    timeouts: usize,
+    /// Mean energy the loop generated beyond its tanks per trial (J); > 0 is not passive.
+    energy_generated_mean_j: f64,
+    /// Trials in which the needle entered the forbidden region three times or more (unstable
+    /// contact).
+    unstable_trials: usize,
+}
+
+#[derive(Serialize)]
+struct TrialRecord {
+    subject: usize,
+    trial: usize,
+    condition: &'static str,
+    order: usize,
+    subject_params: SubjectJson,
+    result: TrialResult,
+}
+
+#[derive(Serialize)]
+struct SubjectJson {
+    speed_m_s: f64,
+    reaction_delay_s: f64,
+    cutaneous_gain: f64,
+    threshold_n: f64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    experiment: u8,
+    delay_s: f64,
+    layer: String,
+    subjects: usize,
+    trials_per_condition: usize,
+    seed: u64,
+    kp_n_per_m: f64,
+    kd_n_s_per_m: f64,
+    conditions: Vec<ConditionSummary>,
+    anova_penetration: Option<RmAnova>,
+    posthoc_penetration: Vec<Paired>,
+    anova_completion: Option<RmAnova>,
+    posthoc_completion: Vec<Paired>,
+    trials: Vec<TrialRecord>,
+}
+
+const CONDITIONS: [Feedback; 3] = [Feedback::K, Feedback::C, Feedback::KC];
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("needle-insertion: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> haptix::Result<()> {
+    let args = Args::parse();
+    if args.subjects < 2 || args.trials < 1 {
+        return Err(haptix::Error::invalid("need at least 2 subjects and 1 trial"));
+    }
+    let (exp, delay) = match args.experiment {
+        Experiment::One => (1, 0.001),
+        Experiment::Two => (2, 0.2),
+    };
+    let layer = if args.bypass_passivity {
+        Layer::Bypass
+    } else {
+        match args.layer {
+            PassivityLayer::TwoLayer => Layer::TwoLayer,
+            PassivityLayer::Tdpa => Layer::Tdpa(TdpaConfig::default()),
+        }
+    };
+    let layer_name = match layer {
+        Layer::TwoLayer => "two-layer",
+        Layer::Tdpa(_) => "tdpa",
+        Layer::Bypass => "bypass (no passivity layer)",
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let subjects: Vec<NeedleSubject> = (0..args.subjects).map(|_| NeedleSubject::draw(&mut rng)).collect();
+
+    let total = args.subjects * args.trials * CONDITIONS.len();
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} trials, {elapsed} elapsed, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("experiment {exp}"));
+    let mut records = Vec::with_capacity(total);
+    for (s, subject) in subjects.iter().enumerate() {
+        // Each subject does all its trials in a random order, as in a user study.
+        let mut order: Vec<(Feedback, usize)> =
+            CONDITIONS.iter().flat_map(|&c| (0..args.trials).map(move |t| (c, t))).collect();
+        order.shuffle(&mut rng);
+        for (i, (feedback, trial)) in order.into_iter().enumerate() {
+            let varied = subject.vary(&mut rng, 0.1);
+            let mut spec = TrialSpec::new(feedback, delay, varied);
+            spec.layer = layer;
+            let result = run_trial(&spec)?;
+            records.push(TrialRecord {
+                subject: s,
+                trial,
+                condition: feedback.name(),
+                order: i,
+                subject_params: SubjectJson {
+                    speed_m_s: varied.speed,
+                    reaction_delay_s: varied.reaction_delay,
+                    cutaneous_gain: varied.cutaneous_gain,
+                    threshold_n: varied.threshold,
+                },
+                result,
+            });
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+
+    // Per subject and condition: the average over its trials.
+    let per_subject = |metric: &dyn Fn(&TrialResult) -> f64| -> Vec<Vec<f64>> {
+        (0..args.subjects)
+            .map(|s| {
+                CONDITIONS
+                    .iter()
+                    .map(|c| {
+                        let v: Vec<f64> = records
+                            .iter()
+                            .filter(|r| r.subject == s && r.condition == c.name())
+                            .map(|r| metric(&r.result))
+                            .collect();
+                        mean_sd(&v).0
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    let pen = per_subject(&|r| r.peak_penetration * 1e3);
+    let time = per_subject(&|r| r.completion_time);
+    let names: Vec<&str> = CONDITIONS.iter().map(|c| c.name()).collect();
+    let conditions: Vec<ConditionSummary> = CONDITIONS
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let col: Vec<f64> = pen.iter().map(|r| r[i]).collect();
+            let (m, sd) = mean_sd(&col);
+            let trials: Vec<&TrialResult> = records.iter().filter(|r| r.condition == c.name()).map(|r| &r.result).collect();
+            let times: Vec<f64> = trials.iter().map(|r| r.completion_time).collect();
+            let (tm, tsd) = mean_sd(&times);
+            let energy: Vec<f64> = trials.iter().map(|r| r.energy_generated()).collect();
+            ConditionSummary {
+                condition: c.name(),
+                penetration_mean_mm: m,
+                penetration_sd_mm: sd,
+                completion_mean_s: tm,
+                completion_sd_s: tsd,
+                timeouts: trials.iter().filter(|r| !r.ended_by_operator).count(),
+                energy_generated_mean_j: mean_sd(&energy).0,
+                unstable_trials: trials.iter().filter(|r| r.constraint_entries >= 3).count(),
+            }
+        })
+        .collect();
+    let report = Report {
+        experiment: exp,
+        delay_s: delay,
+        layer: layer_name.to_owned(),
+        subjects: args.subjects,
+        trials_per_condition: args.trials,
+        seed: args.seed,
+        kp_n_per_m: haptix::render::passivity::PassivityConfig::default().kp,
+        kd_n_s_per_m: haptix::render::passivity::PassivityConfig::default().kd,
+        anova_penetration: rm_anova(&pen),
+        posthoc_penetration: bonferroni_pairs(&pen, &names),
+        anova_completion: rm_anova(&time),
+        posthoc_completion: bonferroni_pairs(&time, &names),
+        conditions,
+        trials: records,
+    };
+    print_report(&report);
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report).map_err(|e| haptix::Error::invalid(e.to_string()))?;
+        std::fs::write(path, text)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn print_report(r: &Report) {
+    println!(
+        "needle insertion, experiment {} ({} s delay each way), {} layer; {} subjects x {} trials per condition",
+        r.experiment, r.delay_s, r.layer, r.subjects, r.trials_per_condition
+    );
+    println!("transparency layer K_p = {} N/m, K_d = {} N s/m (results depend on them)", r.kp_n_per_m, r.kd_n_s_per_m);
+    println!();
+    println!("{:<5} {:>22} {:>20} {:>9} {:>14} {:>9}", "cond", "penetration (mm)", "completion (s)", "timeouts", "energy gen (J)", "unstable");
+    for c in &r.conditions {
+        println!(
+            "{:<5} {:>13.2} +- {:<5.2} {:>11.2} +- {:<5.2} {:>9} {:>14.4} {:>9}",
+            c.condition,
+            c.penetration_mean_mm,
+            c.penetration_sd_mm,
+            c.completion_mean_s,
+            c.completion_sd_s,
+            c.timeouts,
+            c.energy_generated_mean_j,
+            c.unstable_trials
+        );
+    }
+    println!("(mean +- sd over subjects of their average peak penetration; completion over trials)");
+    for (what, anova, post) in [
+        ("peak penetration", &r.anova_penetration, &r.posthoc_penetration),
+        ("completion time", &r.anova_completion, &r.posthoc_completion),
+    ] {
+        println!();
+        match anova {
+            Some(a) => println!(
+                "{what}: repeated-measures ANOVA F({:.0}, {:.0}) = {:.2}, p = {:.4}, partial eta^2 = {:.2}",
+                a.df_conditions, a.df_error, a.f, a.p, a.partial_eta_squared
+            ),
+            None => println!("{what}: no ANOVA (too few subjects)"),
+        }
+        for p in post.iter() {
+            println!(
+                "  {} vs {}: mean difference {:+.3}, t({:.0}) = {:.2}, p (Bonferroni) = {:.4}, d_z = {:.2}",
+                p.a, p.b, p.mean_difference, p.df, p.t, p.p_bonferroni, p.cohens_dz
+            );
+        }
+    }
+}
