@@ -111,7 +111,11 @@ impl TrialResult {
     }
 }
 
-fn devices(spec: &TrialSpec, operator: NeedleOperator, env: NeedleInsertion) -> Result<(Box<dyn Device>, Box<dyn Device>)> {
+fn devices(
+    spec: &TrialSpec,
+    operator: NeedleOperator,
+    env: NeedleInsertion,
+) -> Result<(Box<dyn Device>, Box<dyn Device>)> {
     let z = START_Z;
     let master_cfg = SimConfig::from_toml(&format!(
         r#"[master]
@@ -136,7 +140,8 @@ workspace = {{ min = [-0.1, -0.1, -0.1], max = [0.1, 0.1, 0.12] }}
 start = [0.0, 0.0, {z}]"#,
         m = spec.passivity.slave_mass
     ))?;
-    let mut master = SimDevice::open("master-fingertip", &master_cfg)?.with_operator(Box::new(operator))?;
+    let mut master =
+        SimDevice::open("master-fingertip", &master_cfg)?.with_operator(Box::new(operator))?;
     let mut slave = SimDevice::open("slave", &slave_cfg)?.with_environment(Box::new(env))?;
     master.start(spec.rate)?;
     slave.start(spec.rate)?;
@@ -145,18 +150,40 @@ start = [0.0, 0.0, {z}]"#,
 
 /// Runs one trial.
 pub fn run_trial(spec: &TrialSpec) -> Result<TrialResult> {
-    let operator = NeedleOperator::new(NeedleOperatorParams::new(spec.subject, Vec3::new(0.0, 0.0, START_Z)));
+    let operator = NeedleOperator::new(NeedleOperatorParams::new(
+        spec.subject,
+        Vec3::new(0.0, 0.0, START_Z),
+    ));
     let op_status = operator.status();
     let env = NeedleInsertion::new(spec.needle)?;
     let needle = env.probe();
     let (master, slave) = devices(spec, operator, env)?;
-    let cfg = PassivityConfig { feedback: spec.feedback, layer: spec.layer, ..spec.passivity };
+    let cfg = PassivityConfig {
+        feedback: spec.feedback,
+        layer: spec.layer,
+        ..spec.passivity
+    };
     let (pm, ps) = cfg.halves()?;
     let (m_tank, s_tank, m_split) = (pm.tank_probe(), ps.tank_probe(), pm.split_probe());
     let (m_end, s_end) = DelayLine::pair(DelayLineConfig::constant(spec.delay))?;
     let timeout = spec.delay + 0.1;
-    let mut ms = MasterSide::new(master, Box::new(pm), Box::new(m_end), MasterSideConfig { channel_timeout: timeout, ..Default::default() })?;
-    let mut ss = SlaveSide::new(slave, Box::new(ps), Box::new(s_end), SlaveSideConfig { channel_timeout: timeout })?;
+    let mut ms = MasterSide::new(
+        master,
+        Box::new(pm),
+        Box::new(m_end),
+        MasterSideConfig {
+            channel_timeout: timeout,
+            ..Default::default()
+        },
+    )?;
+    let mut ss = SlaveSide::new(
+        slave,
+        Box::new(ps),
+        Box::new(s_end),
+        SlaveSideConfig {
+            channel_timeout: timeout,
+        },
+    )?;
     let (m_status, s_status) = (ms.status(), ss.status());
     let dt = 1.0 / spec.rate;
     let x_sc = spec.needle.x_sc;
@@ -167,7 +194,13 @@ pub fn run_trial(spec: &TrialSpec) -> Result<TrialResult> {
     let max_ticks = (spec.max_time * spec.rate) as u64;
     for k in 0..max_ticks {
         t = k as f64 * dt;
-        let tick = Tick { index: k, t, dt, lateness: 0.0, watchdog: 0 };
+        let tick = Tick {
+            index: k,
+            t,
+            dt,
+            lateness: 0.0,
+            watchdog: 0,
+        };
         ms.tick(&tick);
         ss.tick(&tick);
         if let Some(e) = ms.error().or(ss.error()) {
@@ -189,7 +222,11 @@ pub fn run_trial(spec: &TrialSpec) -> Result<TrialResult> {
                 constraint: x_sc,
                 desired: split.tau_tl.z,
                 applied: m_status.force().z,
-                cutaneous: if spec.feedback == Feedback::K { 0.0 } else { fingertip.z },
+                cutaneous: if spec.feedback == Feedback::K {
+                    0.0
+                } else {
+                    fingertip.z
+                },
                 master_tank: m_tank.read().0,
             });
         }
@@ -220,7 +257,12 @@ mod tests {
     use super::*;
 
     fn subject() -> NeedleSubject {
-        NeedleSubject { speed: 0.010, reaction_delay: 0.15, cutaneous_gain: 0.6, threshold: 0.75 }
+        NeedleSubject {
+            speed: 0.010,
+            reaction_delay: 0.15,
+            cutaneous_gain: 0.6,
+            threshold: 0.75,
+        }
     }
 
     #[test]
@@ -229,7 +271,15 @@ mod tests {
         assert!(r.ended_by_operator, "{r:?}");
         assert_eq!(r.punctures, 1);
         // 1 ms delay, full force: the operator feels the constraint within a few mm.
-        assert!(r.peak_penetration > 0.0 && r.peak_penetration < 0.005, "{}", r.peak_penetration);
-        assert!(r.energy_generated() < 1e-3, "passive: {}", r.energy_generated());
+        assert!(
+            r.peak_penetration > 0.0 && r.peak_penetration < 0.005,
+            "{}",
+            r.peak_penetration
+        );
+        assert!(
+            r.energy_generated() < 1e-3,
+            "passive: {}",
+            r.energy_generated()
+        );
     }
 }

@@ -49,8 +49,16 @@ pub fn rm_anova(data: &[Vec<f64>]) -> Option<RmAnova> {
     let ss_e = (ss_t - ss_c - ss_s).max(0.0);
     let (df_c, df_e) = ((k - 1) as f64, ((n - 1) * (k - 1)) as f64);
     let f = (ss_c / df_c) / (ss_e / df_e);
-    let p = FisherSnedecor::new(df_c, df_e).ok().map_or(f64::NAN, |d| 1.0 - d.cdf(f));
-    Some(RmAnova { f, df_conditions: df_c, df_error: df_e, p, partial_eta_squared: ss_c / (ss_c + ss_e) })
+    let p = FisherSnedecor::new(df_c, df_e)
+        .ok()
+        .map_or(f64::NAN, |d| 1.0 - d.cdf(f));
+    Some(RmAnova {
+        f,
+        df_conditions: df_c,
+        df_error: df_e,
+        p,
+        partial_eta_squared: ss_c / (ss_c + ss_e),
+    })
 }
 
 /// A paired comparison of two conditions.
@@ -75,7 +83,9 @@ pub struct Paired {
 /// Paired t-tests between every pair of conditions, Bonferroni-corrected.
 pub fn bonferroni_pairs(data: &[Vec<f64>], names: &[&str]) -> Vec<Paired> {
     let k = names.len();
-    let pairs: Vec<(usize, usize)> = (0..k).flat_map(|i| ((i + 1)..k).map(move |j| (i, j))).collect();
+    let pairs: Vec<(usize, usize)> = (0..k)
+        .flat_map(|i| ((i + 1)..k).map(move |j| (i, j)))
+        .collect();
     let m = pairs.len() as f64;
     pairs
         .into_iter()
@@ -85,7 +95,9 @@ pub fn bonferroni_pairs(data: &[Vec<f64>], names: &[&str]) -> Vec<Paired> {
             let n = d.len() as f64;
             let t = md / (sd / n.sqrt());
             let df = n - 1.0;
-            let p = StudentsT::new(0.0, 1.0, df).ok().map_or(f64::NAN, |dist| 2.0 * (1.0 - dist.cdf(t.abs())));
+            let p = StudentsT::new(0.0, 1.0, df)
+                .ok()
+                .map_or(f64::NAN, |dist| 2.0 * (1.0 - dist.cdf(t.abs())));
             Paired {
                 a: names[i].to_owned(),
                 b: names[j].to_owned(),
@@ -106,7 +118,12 @@ mod tests {
     #[test]
     fn anova_of_a_hand_computed_case() {
         // 4 subjects x 3 conditions. Grand mean 5; condition means 3, 5, 7; subject means 4, 5, 5, 6.
-        let data = vec![vec![2.0, 4.0, 6.0], vec![3.0, 5.0, 7.0], vec![4.0, 4.0, 7.0], vec![3.0, 7.0, 8.0]];
+        let data = vec![
+            vec![2.0, 4.0, 6.0],
+            vec![3.0, 5.0, 7.0],
+            vec![4.0, 4.0, 7.0],
+            vec![3.0, 7.0, 8.0],
+        ];
         let a = rm_anova(&data).unwrap();
         // SS_c = 4 (4 + 0 + 4) = 32; SS_s = 3 (1 + 0 + 0 + 1) = 6; SS_t = 42; SS_e = 4.
         // F = (32 / 2) / (4 / 6) = 24 with (2, 6) degrees of freedom. For d1 = 2 the tail is exact:
@@ -125,7 +142,14 @@ mod tests {
         let p = bonferroni_pairs(&data, &["a", "b"]);
         assert_eq!(p.len(), 1);
         assert!((p[0].t - 3.464_101_6).abs() < 1e-6);
-        assert!((p[0].p_bonferroni - (1.0 - 12f64.sqrt() / 14f64.sqrt())).abs() < 1e-9, "{}", p[0].p_bonferroni);
-        assert!(rm_anova(&[vec![1.0, 2.0]]).is_none(), "one subject is not an experiment");
+        assert!(
+            (p[0].p_bonferroni - (1.0 - 12f64.sqrt() / 14f64.sqrt())).abs() < 1e-9,
+            "{}",
+            p[0].p_bonferroni
+        );
+        assert!(
+            rm_anova(&[vec![1.0, 2.0]]).is_none(),
+            "one subject is not an experiment"
+        );
     }
 }

@@ -27,7 +27,16 @@ impl<L: Link> Link for Observed<L> {
     fn receive(&mut self, now: f64, inbox: &mut Inbox) -> haptix::Result<()> {
         let before = inbox.len();
         self.inner.receive(now, inbox)?;
-        let delivered: f64 = inbox[before..].iter().map(|m| if let Message::Energy { joules, .. } = m { *joules } else { 0.0 }).sum();
+        let delivered: f64 = inbox[before..]
+            .iter()
+            .map(|m| {
+                if let Message::Energy { joules, .. } = m {
+                    *joules
+                } else {
+                    0.0
+                }
+            })
+            .sum();
         self.sent.lock().unwrap().1 += delivered;
         Ok(())
     }
@@ -47,11 +56,15 @@ damping = 0.5
 operator = {{ kind = "hand", stiffness = 200.0, damping = 10.0, path = {{ kind = "waypoints", times = [0.0, 2.0], points = [[0, 0, 0], [0, 0, {push_to}]] }} }}"#
     ))
     .unwrap();
-    let s = SimConfig::from_toml("[slave]\nmass = 0.2\nmax_force = 40.0\nsensor_noise = 0.0").unwrap();
+    let s =
+        SimConfig::from_toml("[slave]\nmass = 0.2\nmax_force = 40.0\nsensor_noise = 0.0").unwrap();
     let mut master = SimDevice::open("master", &m).unwrap();
     // 2 N/mm, the stiffness of the stiff constraint; pushes back toward -z.
     let wall = Wall::new(Vec3::new(0.0, 0.0, WALL_Z), -Vec3::Z, 2000.0, 0.0).unwrap();
-    let mut slave = SimDevice::open("slave", &s).unwrap().with_environment(Box::new(wall)).unwrap();
+    let mut slave = SimDevice::open("slave", &s)
+        .unwrap()
+        .with_environment(Box::new(wall))
+        .unwrap();
     master.start(1000.0).unwrap();
     slave.start(1000.0).unwrap();
     (Box::new(master), Box::new(slave))
@@ -79,11 +92,28 @@ fn run(cfg: PassivityConfig, line: DelayLineConfig, seconds: f64, push_to: f64) 
     let mut ms = MasterSide::new(
         master,
         Box::new(pm),
-        Box::new(Observed { inner: a, sent: a_obs.clone() }),
-        MasterSideConfig { channel_timeout: timeout, max_force_rate: f64::INFINITY },
+        Box::new(Observed {
+            inner: a,
+            sent: a_obs.clone(),
+        }),
+        MasterSideConfig {
+            channel_timeout: timeout,
+            max_force_rate: f64::INFINITY,
+        },
     )
     .unwrap();
-    let mut ss = SlaveSide::new(slave, Box::new(ps), Box::new(Observed { inner: b, sent: b_obs.clone() }), SlaveSideConfig { channel_timeout: timeout }).unwrap();
+    let mut ss = SlaveSide::new(
+        slave,
+        Box::new(ps),
+        Box::new(Observed {
+            inner: b,
+            sent: b_obs.clone(),
+        }),
+        SlaveSideConfig {
+            channel_timeout: timeout,
+        },
+    )
+    .unwrap();
     let (m_status, s_status) = (ms.status(), ss.status());
     let mut o = Outcome {
         work_total: 0.0,
@@ -100,7 +130,13 @@ fn run(cfg: PassivityConfig, line: DelayLineConfig, seconds: f64, push_to: f64) 
     let mut in_contact = false;
     let mut touched = false;
     for k in 0..(seconds * 1000.0) as u64 {
-        let tick = Tick { index: k, t: k as f64 * 1e-3, dt: 1e-3, lateness: 0.0, watchdog: 0 };
+        let tick = Tick {
+            index: k,
+            t: k as f64 * 1e-3,
+            dt: 1e-3,
+            lateness: 0.0,
+            watchdog: 0,
+        };
         ms.tick(&tick);
         ss.tick(&tick);
         assert!(ms.error().is_none() && ss.error().is_none());
@@ -126,7 +162,9 @@ fn run(cfg: PassivityConfig, line: DelayLineConfig, seconds: f64, push_to: f64) 
         // The split: tau_PL + tau_C = tau_TL, |tau_C| <= |tau_TL|, no cut while the tank pays.
         let s = msplit.read();
         let scale = s.tau_tl.length().max(1e-300);
-        o.worst_split = o.worst_split.max((s.tau_pl + s.tau_c - s.tau_tl).length() / scale);
+        o.worst_split = o
+            .worst_split
+            .max((s.tau_pl + s.tau_c - s.tau_tl).length() / scale);
         assert!(s.tau_c.length() <= s.tau_tl.length() * (1.0 + 1e-12));
         if s.tau_c != Vec3::ZERO && s.tau_pl == s.tau_tl {
             o.cut_while_sufficient += 1;
@@ -169,20 +207,48 @@ proptest! {
 
 #[test]
 fn without_the_passivity_layer_a_delayed_loop_generates_energy_and_bounces() {
-    let cfg = PassivityConfig { feedback: Feedback::K, layer: Layer::Bypass, ..Default::default() };
+    let cfg = PassivityConfig {
+        feedback: Feedback::K,
+        layer: Layer::Bypass,
+        ..Default::default()
+    };
     let o = run(cfg, DelayLineConfig::constant(0.2), 8.0, 0.03);
-    assert!(o.work_total > o.initial + 1e-3, "generated {} J from {} J", o.work_total, o.initial);
-    assert!(o.contact_losses >= 3, "lost contact {} times", o.contact_losses);
+    assert!(
+        o.work_total > o.initial + 1e-3,
+        "generated {} J from {} J",
+        o.work_total,
+        o.initial
+    );
+    assert!(
+        o.contact_losses >= 3,
+        "lost contact {} times",
+        o.contact_losses
+    );
     // The same delay with the layer: passive, and the tanks stay near zero instead.
-    let with = run(PassivityConfig { feedback: Feedback::K, ..Default::default() }, DelayLineConfig::constant(0.2), 8.0, 0.03);
-    assert!(with.work_total <= with.initial + 1e-3, "{}", with.work_total);
+    let with = run(
+        PassivityConfig {
+            feedback: Feedback::K,
+            ..Default::default()
+        },
+        DelayLineConfig::constant(0.2),
+        8.0,
+        0.03,
+    );
+    assert!(
+        with.work_total <= with.initial + 1e-3,
+        "{}",
+        with.work_total
+    );
 }
 
 #[test]
 fn without_delay_and_without_the_layer_the_loop_stays_in_contact() {
-    let cfg = PassivityConfig { feedback: Feedback::K, layer: Layer::Bypass, ..Default::default() };
+    let cfg = PassivityConfig {
+        feedback: Feedback::K,
+        layer: Layer::Bypass,
+        ..Default::default()
+    };
     let o = run(cfg, DelayLineConfig::constant(0.001), 8.0, 0.03);
     assert_eq!(o.contact_losses, 0);
     assert!(o.work_total <= o.initial + 1e-3, "{}", o.work_total);
 }
-

@@ -221,6 +221,139 @@ fn channel(c: &mut Criterion) {
     });
 }
 
+fn predictive(c: &mut Criterion) {
+    use haptix::render::predictive::{
+        EstimatorConfig, HuntCrossleyEstimator, KelvinVoigtEstimator, MODEL_IN_CONTACT, ModelKind,
+        PredictiveMaster, PredictiveMasterConfig,
+    };
+    use haptix::render::{MasterContext, MasterHalf, Outbox};
+
+    let dt = 1.0 / 200.0;
+    let mut kv = KelvinVoigtEstimator::new(EstimatorConfig::default(), dt).expect("estimator");
+    let mut hc = HuntCrossleyEstimator::new(EstimatorConfig::default(), dt).expect("estimator");
+    let mut k = 0u64;
+    // Indentation 2-8 mm, rate +-10 mm/s, force of a 0.1 N/mm^1.5 foam: every sample is accepted.
+    let mut sample = move || {
+        k += 1;
+        let p = (k % 1000) as f64 * 0.006_283;
+        let x = 5.0 + 3.0 * p.sin();
+        let v = 10.0 * p.cos();
+        (x, v, 0.1 * x.powf(1.5) * (1.0 + 0.03 * v))
+    };
+    let mut s = sample;
+    c.bench_function("predictive/ewrls_update_kv", |b| {
+        b.iter(|| {
+            let (x, v, f) = s();
+            black_box(kv.update_mm(black_box(x), black_box(v), black_box(f)))
+        })
+    });
+    assert!(kv.updates() > 1000);
+    s = sample;
+    c.bench_function("predictive/ewrls_update_hc", |b| {
+        b.iter(|| {
+            let (x, v, f) = s();
+            black_box(hc.update_mm(black_box(x), black_box(v), black_box(f)))
+        })
+    });
+    assert!(hc.updates() > 1000 && hc.theta().iter().all(|v| v.is_finite()));
+
+    // One master tick in model mode: a parameter message in, the model rendered at the master's
+    // position with the filtered velocity, the master state out.
+    let mut master = PredictiveMaster::new(PredictiveMasterConfig::default(), dt).expect("master");
+    let model = Message::Model {
+        t: 0.0,
+        kind: ModelKind::HuntCrossley.id() | MODEL_IN_CONTACT,
+        params: [3162.0, 94_868.0, 1.5, 1000.0],
+        contact: Vec3::new(0.0, 0.0, -0.003),
+    };
+    let inbox = [slave_state(0.0), model];
+    let mut outbox = Outbox::new();
+    let mut state = haptix::MasterState::default();
+    let mut i = 0u64;
+    c.bench_function("predictive/master_tick", |b| {
+        b.iter(|| {
+            i += 1;
+            state.position.z = -0.008 + 0.002 * ((i % 400) as f64 * 0.0157).sin();
+            state.velocity.z = 0.003;
+            outbox.clear();
+            let mut ctx = MasterContext {
+                t: i as f64 * dt,
+                dt,
+                master: &state,
+                cutaneous: None,
+                inbox: black_box(&inbox),
+                outbox: &mut outbox,
+                force: Vec3::ZERO,
+                fingertip_force: Vec3::ZERO,
+                aux: [0.0; 4],
+            };
+            master.tick(&mut ctx);
+            black_box(ctx.force)
+        })
+    });
+    assert_eq!(
+        master.mode(),
+        haptix::render::predictive::RenderMode::Model,
+        "the benchmark must render the model"
+    );
+}
+
+fn metrics(c: &mut Criterion) {
+    use haptix::metrics::{MasterTrace, MatchConfig, SlaveTrace, prediction_error};
+
+    // One hour at 1 kHz, 3.6 million samples a side: a master oscillating 3 mm at 0.35 Hz with
+    // jitter, a slave following it 0.25 s later, forces of a stiffening foam with noise.
+    const N: usize = 3_600_000;
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let mut noise = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let t: Vec<f64> = (0..N).map(|k| k as f64 * 1e-3).collect();
+    let depth = |t: f64| {
+        0.008 - 0.0015 * (1.0 - (std::f64::consts::TAU * 0.35 * t + 0.3 * (0.05 * t).sin()).cos())
+    };
+    let mx: Vec<f64> = t.iter().map(|&t| depth(t)).collect();
+    let mf: Vec<f64> = mx.iter().map(|&x| 0.1 * (x * 1e3).powf(1.5)).collect();
+    let sx: Vec<f64> = t
+        .iter()
+        .map(|&t| depth(t - 0.25) + 2e-6 * noise())
+        .collect();
+    let sv: Vec<f64> = t
+        .iter()
+        .map(|&t| (depth(t - 0.249) - depth(t - 0.251)) / 0.002)
+        .collect();
+    let sf: Vec<f64> = sx
+        .iter()
+        .map(|&x| 0.1 * (x * 1e3).powf(1.5) + 0.02 * noise())
+        .collect();
+    let master = MasterTrace {
+        t: &t,
+        x: &mx,
+        f: &mf,
+    };
+    let slave = SlaveTrace {
+        t: &t,
+        x: &sx,
+        v: &sv,
+        f: &sf,
+    };
+    let cfg = MatchConfig::default();
+    let mut group = c.benchmark_group("metrics");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(8));
+    group.bench_function("prediction_error_3_6M", |b| {
+        b.iter(|| black_box(prediction_error(&master, &slave, 0..N, &cfg).expect("metric")))
+    });
+    group.finish();
+    let r = prediction_error(&master, &slave, 0..N, &cfg).expect("metric");
+    assert!(
+        r.match_rate > 0.95 && (r.mean_lag - 0.25).abs() < 0.01,
+        "{r:?}"
+    );
+}
+
 fn config() -> Criterion {
     // About 3 s a benchmark: the whole run stays well under two minutes on two cores.
     Criterion::default()
@@ -232,6 +365,6 @@ fn config() -> Criterion {
 criterion_group! {
     name = hot_paths;
     config = config();
-    targets = device, tick, servo, channel
+    targets = device, tick, servo, channel, predictive, metrics
 }
 criterion_main!(hot_paths);

@@ -69,6 +69,10 @@ struct Args {
     /// Write every number to this JSON file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Write figures (PNG and SVG) into this folder: the penetration and completion-time bars, and
+    /// one representative run per condition (positions and forces against time).
+    #[arg(long)]
+    plot: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -88,9 +92,10 @@ struct ConditionSummary {
     timeouts: usize,
     /// Mean energy the loop generated beyond its tanks per trial (J); > 0 is not passive.
     energy_generated_mean_j: f64,
-    /// Trials in which the needle entered the forbidden region three times or more (unstable
-    /// contact).
+    /// Trials whose loop generated more than 1 mJ beyond its tanks' energy: not passive, unstable.
     unstable_trials: usize,
+    /// Mean number of times per trial the needle entered the forbidden region.
+    constraint_entries_mean: f64,
 }
 
 #[derive(Serialize)]
@@ -141,7 +146,9 @@ fn main() {
 fn run() -> haptix::Result<()> {
     let args = Args::parse();
     if args.subjects < 2 || args.trials < 1 {
-        return Err(haptix::Error::invalid("need at least 2 subjects and 1 trial"));
+        return Err(haptix::Error::invalid(
+            "need at least 2 subjects and 1 trial",
+        ));
     }
     let (exp, delay) = match args.experiment {
         Experiment::One => (1, 0.001),
@@ -161,21 +168,31 @@ fn run() -> haptix::Result<()> {
         Layer::Bypass => "bypass (no passivity layer)",
     };
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let subjects: Vec<NeedleSubject> = (0..args.subjects).map(|_| NeedleSubject::draw(&mut rng)).collect();
+    let subjects: Vec<NeedleSubject> = (0..args.subjects)
+        .map(|_| NeedleSubject::draw(&mut rng))
+        .collect();
 
     let total = args.subjects * args.trials * CONDITIONS.len();
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total as u64)
+    };
     bar.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} trials, {elapsed} elapsed, eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{prefix} [{bar:40}] {pos}/{len} trials, {elapsed} elapsed, eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     bar.set_prefix(format!("experiment {exp}"));
     let mut records = Vec::with_capacity(total);
     for (s, subject) in subjects.iter().enumerate() {
         // Each subject does all its trials in a random order, as in a user study.
-        let mut order: Vec<(Feedback, usize)> =
-            CONDITIONS.iter().flat_map(|&c| (0..args.trials).map(move |t| (c, t))).collect();
+        let mut order: Vec<(Feedback, usize)> = CONDITIONS
+            .iter()
+            .flat_map(|&c| (0..args.trials).map(move |t| (c, t)))
+            .collect();
         order.shuffle(&mut rng);
         for (i, (feedback, trial)) in order.into_iter().enumerate() {
             let varied = subject.vary(&mut rng, 0.1);
@@ -227,7 +244,11 @@ fn run() -> haptix::Result<()> {
         .map(|(i, c)| {
             let col: Vec<f64> = pen.iter().map(|r| r[i]).collect();
             let (m, sd) = mean_sd(&col);
-            let trials: Vec<&TrialResult> = records.iter().filter(|r| r.condition == c.name()).map(|r| &r.result).collect();
+            let trials: Vec<&TrialResult> = records
+                .iter()
+                .filter(|r| r.condition == c.name())
+                .map(|r| &r.result)
+                .collect();
             let times: Vec<f64> = trials.iter().map(|r| r.completion_time).collect();
             let (tm, tsd) = mean_sd(&times);
             let energy: Vec<f64> = trials.iter().map(|r| r.energy_generated()).collect();
@@ -239,7 +260,17 @@ fn run() -> haptix::Result<()> {
                 completion_sd_s: tsd,
                 timeouts: trials.iter().filter(|r| !r.ended_by_operator).count(),
                 energy_generated_mean_j: mean_sd(&energy).0,
-                unstable_trials: trials.iter().filter(|r| r.constraint_entries >= 3).count(),
+                unstable_trials: trials
+                    .iter()
+                    .filter(|r| r.energy_generated() > 1e-3)
+                    .count(),
+                constraint_entries_mean: mean_sd(
+                    &trials
+                        .iter()
+                        .map(|r| r.constraint_entries as f64)
+                        .collect::<Vec<_>>(),
+                )
+                .0,
             }
         })
         .collect();
@@ -260,8 +291,12 @@ fn run() -> haptix::Result<()> {
         trials: records,
     };
     print_report(&report);
+    if let Some(dir) = &args.plot {
+        plot(dir, &report, &subjects, delay, layer)?;
+    }
     if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(&report).map_err(|e| haptix::Error::invalid(e.to_string()))?;
+        let text = serde_json::to_string_pretty(&report)
+            .map_err(|e| haptix::Error::invalid(e.to_string()))?;
         std::fs::write(path, text)?;
         println!("wrote {}", path.display());
     }
@@ -273,26 +308,56 @@ fn print_report(r: &Report) {
         "needle insertion, experiment {} ({} s delay each way), {} layer; {} subjects x {} trials per condition",
         r.experiment, r.delay_s, r.layer, r.subjects, r.trials_per_condition
     );
-    println!("transparency layer K_p = {} N/m, K_d = {} N s/m (results depend on them)", r.kp_n_per_m, r.kd_n_s_per_m);
+    println!(
+        "transparency layer K_p = {} N/m, K_d = {} N s/m (results depend on them)",
+        r.kp_n_per_m, r.kd_n_s_per_m
+    );
     println!();
-    println!("{:<5} {:>22} {:>20} {:>9} {:>14} {:>9}", "cond", "penetration (mm)", "completion (s)", "timeouts", "energy gen (J)", "unstable");
+    println!(
+        "{:<5} {:>22} {:>20} {:>9} {:>15} {:>9} {:>8}",
+        "cond",
+        "penetration (mm)",
+        "completion (s)",
+        "timeouts",
+        "energy gen (mJ)",
+        "unstable",
+        "entries"
+    );
     for c in &r.conditions {
         println!(
-            "{:<5} {:>13.2} +- {:<5.2} {:>11.2} +- {:<5.2} {:>9} {:>14.4} {:>9}",
+            "{:<5} {:>13.2} +- {:<5.2} {:>11.2} +- {:<5.2} {:>9} {:>15.2} {:>9} {:>8.1}",
             c.condition,
             c.penetration_mean_mm,
             c.penetration_sd_mm,
             c.completion_mean_s,
             c.completion_sd_s,
             c.timeouts,
-            c.energy_generated_mean_j,
-            c.unstable_trials
+            c.energy_generated_mean_j * 1e3,
+            c.unstable_trials,
+            c.constraint_entries_mean
         );
     }
-    println!("(mean +- sd over subjects of their average peak penetration; completion over trials)");
+    println!(
+        "penetration: mean +- sd over subjects of each subject's average peak penetration past the"
+    );
+    println!(
+        "constraint; completion: over trials; energy gen: work of both devices beyond the tanks' initial"
+    );
+    println!(
+        "energy, per trial (> 0: the loop generated energy); unstable: trials above 1 mJ; entries: times"
+    );
+    println!("per trial the needle entered the forbidden region");
     for (what, anova, post) in [
-        ("peak penetration", &r.anova_penetration, &r.posthoc_penetration),
-        ("completion time", &r.anova_completion, &r.posthoc_completion),
+        (
+            "peak penetration",
+            &r.anova_penetration,
+            &r.posthoc_penetration,
+        ),
+        (
+            "completion time",
+            &r.anova_completion,
+            &r.posthoc_completion,
+        ),
     ] {
         println!();
         match anova {
@@ -309,4 +374,129 @@ fn print_report(r: &Report) {
             );
         }
     }
+}
+
+fn plot(
+    dir: &std::path::Path,
+    r: &Report,
+    subjects: &[NeedleSubject],
+    delay: f64,
+    layer: Layer,
+) -> haptix::Result<()> {
+    use haptix_examples::plot::{PALETTE, Series, bar_chart, line_chart};
+    std::fs::create_dir_all(dir)?;
+    let mut written = Vec::new();
+    let bars: Vec<(&str, f64, f64)> = r
+        .conditions
+        .iter()
+        .map(|c| (c.condition, c.penetration_mean_mm, c.penetration_sd_mm))
+        .collect();
+    let title = format!(
+        "Experiment {}: peak penetration (mean +- sd over subjects)",
+        r.experiment
+    );
+    written.extend(bar_chart(
+        &dir.join(format!("exp{}_penetration", r.experiment)),
+        &title,
+        "penetration (mm)",
+        &bars,
+    )?);
+    let bars: Vec<(&str, f64, f64)> = r
+        .conditions
+        .iter()
+        .map(|c| (c.condition, c.completion_mean_s, c.completion_sd_s))
+        .collect();
+    let title = format!(
+        "Experiment {}: completion time (mean +- sd over trials)",
+        r.experiment
+    );
+    written.extend(bar_chart(
+        &dir.join(format!("exp{}_completion", r.experiment)),
+        &title,
+        "time (s)",
+        &bars,
+    )?);
+    // One representative run per condition: the first subject, unvaried.
+    for feedback in CONDITIONS {
+        let mut spec = TrialSpec::new(feedback, delay, subjects[0]);
+        spec.layer = layer;
+        spec.trace_every = 5;
+        let run = run_trial(&spec)?;
+        let col = |f: &dyn Fn(&haptix_examples::needle::TraceRow) -> f64| -> Vec<(f64, f64)> {
+            run.trace.iter().map(|t| (t.t, f(t))).collect()
+        };
+        let name = feedback.name();
+        let positions = [
+            Series {
+                name: "master",
+                points: col(&|t| t.master * 1e3),
+                color: PALETTE[0],
+                dashed: false,
+            },
+            Series {
+                name: "needle",
+                points: col(&|t| t.needle * 1e3),
+                color: PALETTE[1],
+                dashed: false,
+            },
+            Series {
+                name: "tissue surface",
+                points: col(&|t| t.surface * 1e3),
+                color: PALETTE[2],
+                dashed: false,
+            },
+            Series {
+                name: "stiff constraint",
+                points: col(&|t| t.constraint * 1e3),
+                color: PALETTE[3],
+                dashed: true,
+            },
+        ];
+        let title = format!(
+            "Experiment {} condition {name}: positions (depth, mm)",
+            r.experiment
+        );
+        written.extend(line_chart(
+            &dir.join(format!("exp{}_{name}_positions", r.experiment)),
+            &title,
+            "time (s)",
+            "depth (mm)",
+            &positions,
+        )?);
+        let forces = [
+            Series {
+                name: "desired (transparency layer)",
+                points: col(&|t| -t.desired),
+                color: PALETTE[0],
+                dashed: true,
+            },
+            Series {
+                name: "applied (kinesthetic)",
+                points: col(&|t| -t.applied),
+                color: PALETTE[1],
+                dashed: false,
+            },
+            Series {
+                name: "cutaneous",
+                points: col(&|t| t.cutaneous),
+                color: PALETTE[2],
+                dashed: false,
+            },
+        ];
+        let title = format!(
+            "Experiment {} condition {name}: forces pushing back (N)",
+            r.experiment
+        );
+        written.extend(line_chart(
+            &dir.join(format!("exp{}_{name}_forces", r.experiment)),
+            &title,
+            "time (s)",
+            "force (N)",
+            &forces,
+        )?);
+    }
+    for w in written {
+        println!("wrote {}", w.display());
+    }
+    Ok(())
 }

@@ -282,7 +282,10 @@ impl Master for SimDevice {
         }
         self.running()?;
         let dt = self.dt;
-        let fingertip = self.fingertip.as_ref().map_or(Vec3::ZERO, |(f, _)| f.rendered);
+        let fingertip = self
+            .fingertip
+            .as_ref()
+            .map_or(Vec3::ZERO, |(f, _)| f.rendered);
         let (m, first) = self
             .master
             .as_mut()

@@ -187,7 +187,8 @@ impl Operator for NeedleOperator {
         let t = input.t;
         let dt = self.last_t.map_or(0.0, |l| (t - l).max(0.0));
         self.last_t = Some(t);
-        let percept = input.device_force.length() + self.p.subject.cutaneous_gain * input.fingertip_force.length();
+        let percept = input.device_force.length()
+            + self.p.subject.cutaneous_gain * input.fingertip_force.length();
         self.history[self.head] = (t, percept);
         self.head = (self.head + 1) % HISTORY;
         self.len = (self.len + 1).min(HISTORY);
@@ -219,10 +220,13 @@ impl Operator for NeedleOperator {
             Phase::Done => 0.0,
         };
         self.intent += self.intent_v * dt;
-        self.status.intent.store(self.intent.to_bits(), Ordering::Relaxed);
+        self.status
+            .intent
+            .store(self.intent.to_bits(), Ordering::Relaxed);
         let target = Vec3::new(self.p.start.x, self.p.start.y, self.intent);
         let target_v = Vec3::new(0.0, 0.0, self.intent_v);
-        self.p.hand_stiffness * (target - input.position) + self.p.hand_damping * (target_v - input.velocity)
+        self.p.hand_stiffness * (target - input.position)
+            + self.p.hand_damping * (target_v - input.velocity)
     }
 }
 
@@ -231,12 +235,22 @@ mod tests {
     use super::*;
 
     fn input(t: f64, z: f64, f: f64) -> HandInput {
-        HandInput { t, position: Vec3::new(0.0, 0.0, z), device_force: Vec3::new(0.0, 0.0, -f), ..Default::default() }
+        HandInput {
+            t,
+            position: Vec3::new(0.0, 0.0, z),
+            device_force: Vec3::new(0.0, 0.0, -f),
+            ..Default::default()
+        }
     }
 
     #[test]
     fn advances_then_stops_after_the_reaction_delay_then_ends() {
-        let subject = NeedleSubject { speed: 0.01, reaction_delay: 0.15, cutaneous_gain: 0.6, threshold: 0.8 };
+        let subject = NeedleSubject {
+            speed: 0.01,
+            reaction_delay: 0.15,
+            cutaneous_gain: 0.6,
+            threshold: 0.8,
+        };
         let mut op = NeedleOperator::new(NeedleOperatorParams::new(subject, Vec3::ZERO));
         let status = op.status();
         let dt = 1e-3;
@@ -252,7 +266,11 @@ mod tests {
             op.hand_force(&input(t, op.intent, 1.0));
             t += dt;
         }
-        assert!((status.stopped_at().unwrap() - 1.15).abs() < 2.5e-3, "{:?}", status.stopped_at());
+        assert!(
+            (status.stopped_at().unwrap() - 1.15).abs() < 2.5e-3,
+            "{:?}",
+            status.stopped_at()
+        );
         // While it still feels 1 N > 0.8 N it retracts at 0.01 (1 - 0.8) = 2 mm/s.
         let before = status.intent();
         for _ in 0..500 {
@@ -264,12 +282,20 @@ mod tests {
             op.hand_force(&input(t, op.intent, 1.0));
             t += dt;
         }
-        assert!((t - 1.15 - 2.0).abs() < 0.01, "ends after regulating for 2 s: {t}");
+        assert!(
+            (t - 1.15 - 2.0).abs() < 0.01,
+            "ends after regulating for 2 s: {t}"
+        );
     }
 
     #[test]
     fn the_cutaneous_percept_counts_with_its_gain() {
-        let subject = NeedleSubject { speed: 0.01, reaction_delay: 0.0, cutaneous_gain: 0.5, threshold: 0.8 };
+        let subject = NeedleSubject {
+            speed: 0.01,
+            reaction_delay: 0.0,
+            cutaneous_gain: 0.5,
+            threshold: 0.8,
+        };
         let mut op = NeedleOperator::new(NeedleOperatorParams::new(subject, Vec3::ZERO));
         let s = op.status();
         // 1.4 N on the fingertip is perceived as 0.7 N: below the threshold.

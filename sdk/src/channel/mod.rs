@@ -11,12 +11,12 @@ use crate::error::{Error, Result};
 use crate::units::Vec3;
 
 mod delay_line;
-mod window;
 pub mod udp;
+mod window;
 
 pub use delay_line::{DelayLine, DelayLineConfig, DelayLineEnd};
-pub use window::{Seen, SeqWindow};
 pub use udp::{KEY_LEN, MAX_FRAME, RejectCounts, UdpLink, UdpRole, load_key_file, write_key_file};
+pub use window::{Seen, SeqWindow};
 
 /// A message between the master side and the slave side. Plain data of a fixed size: sending and
 /// receiving never allocate.

@@ -45,7 +45,7 @@ use std::time::{Duration, Instant};
 use chacha20poly1305::aead::{AeadInPlace, KeyInit};
 use chacha20poly1305::{ChaCha20Poly1305, Key, Nonce, Tag};
 
-use crate::channel::{Inbox, Link, LinkStats, Message, SeqWindow, Seen};
+use crate::channel::{Inbox, Link, LinkStats, Message, Seen, SeqWindow};
 use crate::error::{Error, Result};
 
 /// Length of the pre-shared key in bytes.

@@ -20,9 +20,14 @@ impl Plane {
     /// A plane through `point` with `normal` (normalised here).
     pub fn new(point: Vec3, normal: Vec3) -> Result<Plane> {
         if !point.is_finite() || !normal.is_finite() || normal.length() < 1e-12 {
-            return Err(Error::invalid("plane point and normal must be finite, normal non-zero"));
+            return Err(Error::invalid(
+                "plane point and normal must be finite, normal non-zero",
+            ));
         }
-        Ok(Plane { point, normal: normal.normalize() })
+        Ok(Plane {
+            point,
+            normal: normal.normalize(),
+        })
     }
 
     /// Signed distance of `x` from the plane (m): negative inside.
@@ -47,8 +52,12 @@ pub struct GodObject {
 fn solve(a: &[[f64; 3]; 3], b: [f64; 3], n: usize) -> Option<[f64; 3]> {
     let m = match n {
         1 => glam::DMat3::from_cols_array(&[a[0][0], 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
-        2 => glam::DMat3::from_cols_array(&[a[0][0], a[1][0], 0.0, a[0][1], a[1][1], 0.0, 0.0, 0.0, 1.0]),
-        _ => glam::DMat3::from_cols_array(&[a[0][0], a[1][0], a[2][0], a[0][1], a[1][1], a[2][1], a[0][2], a[1][2], a[2][2]]),
+        2 => glam::DMat3::from_cols_array(&[
+            a[0][0], a[1][0], 0.0, a[0][1], a[1][1], 0.0, 0.0, 0.0, 1.0,
+        ]),
+        _ => glam::DMat3::from_cols_array(&[
+            a[0][0], a[1][0], a[2][0], a[0][1], a[1][1], a[2][1], a[0][2], a[1][2], a[2][2],
+        ]),
     };
     let det = m.determinant();
     if det.abs() < 1e-12 {
@@ -61,9 +70,16 @@ impl GodObject {
     /// A god-object with no planes yet, its proxy at `start`.
     pub fn new(start: Vec3, stiffness: f64, damping: f64) -> Result<GodObject> {
         if !(stiffness.is_finite() && stiffness > 0.0 && damping.is_finite() && damping >= 0.0) {
-            return Err(Error::invalid("god-object stiffness must be > 0 and damping >= 0"));
+            return Err(Error::invalid(
+                "god-object stiffness must be > 0 and damping >= 0",
+            ));
         }
-        Ok(GodObject { planes: ArrayVec::new(), proxy: start, stiffness, damping })
+        Ok(GodObject {
+            planes: ArrayVec::new(),
+            proxy: start,
+            stiffness,
+            damping,
+        })
     }
 
     /// Replaces the constraint planes (at most three).
@@ -95,7 +111,10 @@ impl GodObject {
         let n = self.planes.len();
         let mut best: Option<(f64, Vec3)> = None;
         for mask in 1u32..(1 << n) {
-            let active: ArrayVec<Plane, 3> = (0..n).filter(|i| mask & (1 << i) != 0).map(|i| self.planes[i]).collect();
+            let active: ArrayVec<Plane, 3> = (0..n)
+                .filter(|i| mask & (1 << i) != 0)
+                .map(|i| self.planes[i])
+                .collect();
             let k = active.len();
             // Minimise |y - goal|^2 subject to n_i . y = n_i . p_i: y = goal + sum l_i n_i with
             // (N N^T) l = d - N goal.
@@ -145,7 +164,8 @@ mod tests {
     #[test]
     fn one_plane_projects_and_pushes_out() {
         let mut g = GodObject::new(Vec3::new(0.0, 0.0, 0.01), 2000.0, 0.0).unwrap();
-        g.set_planes(&[Plane::new(Vec3::ZERO, Vec3::Z).unwrap()]).unwrap();
+        g.set_planes(&[Plane::new(Vec3::ZERO, Vec3::Z).unwrap()])
+            .unwrap();
         let f = g.update(Vec3::new(0.003, 0.0, -0.001), Vec3::ZERO);
         assert!((g.proxy() - Vec3::new(0.003, 0.0, 0.0)).length() < 1e-15);
         assert!((f - Vec3::new(0.0, 0.0, 2.0)).length() < 1e-12);
@@ -176,8 +196,16 @@ mod tests {
             let planes: Vec<Plane> = (0..rng.random_range(1..=3))
                 .map(|_| {
                     // Normals with an upward part: the free region is never empty.
-                    let n = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.3..1.0));
-                    let p = Vec3::new(rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
+                    let n = Vec3::new(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(0.3..1.0),
+                    );
+                    let p = Vec3::new(
+                        rng.random_range(-0.01..0.01),
+                        rng.random_range(-0.01..0.01),
+                        rng.random_range(-0.01..0.01),
+                    );
                     Plane::new(p, n).unwrap()
                 })
                 .collect();
@@ -185,10 +213,21 @@ mod tests {
             g.set_planes(&planes).unwrap();
             let mut x = Vec3::ZERO;
             for _ in 0..200 {
-                x += Vec3::new(rng.random_range(-1e-3..1e-3), rng.random_range(-1e-3..1e-3), rng.random_range(-1e-3..1e-3));
+                x += Vec3::new(
+                    rng.random_range(-1e-3..1e-3),
+                    rng.random_range(-1e-3..1e-3),
+                    rng.random_range(-1e-3..1e-3),
+                );
                 g.update(x, Vec3::ZERO);
-                let worst = planes.iter().map(|p| p.distance(g.proxy())).fold(f64::INFINITY, f64::min);
-                assert!(worst >= -1e-9, "proxy {} inside a plane by {worst}", g.proxy());
+                let worst = planes
+                    .iter()
+                    .map(|p| p.distance(g.proxy()))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    worst >= -1e-9,
+                    "proxy {} inside a plane by {worst}",
+                    g.proxy()
+                );
             }
         }
     }

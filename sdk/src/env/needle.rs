@@ -19,6 +19,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crate::env::Environment;
 use crate::env::god_object::{GodObject, Plane};
 use crate::error::Result;
+use crate::render::filter::{Differentiator, LowPass};
 use crate::units::Vec3;
 
 /// The constants of 8.3.
@@ -38,11 +39,25 @@ pub struct NeedleParams {
     pub x_sc: f64,
     /// Stiffness of the constraint K_sc (N/m). 2000 (2 N/mm).
     pub k_sc: f64,
+    /// Cut-off (Hz) of the low-pass on the needle's acceleration in the inertial term `M_t a`. 10.
+    /// The raw acceleration of a needle driven by a sampled controller spikes at every sample (m/s^2
+    /// for a fraction of a millisecond); with M_t = 1 kg that alone would exceed F_p and puncture at
+    /// first touch, which the quasi-static puncture depths of 8.3 rule out.
+    pub accel_cutoff_hz: f64,
 }
 
 impl Default for NeedleParams {
     fn default() -> Self {
-        NeedleParams { k_t: 2.0, b_t: 5.0, m_t: 1.0, v_t: 0.7, f_p: 0.1, x_sc: 0.050, k_sc: 2000.0 }
+        NeedleParams {
+            k_t: 2.0,
+            b_t: 5.0,
+            m_t: 1.0,
+            v_t: 0.7,
+            f_p: 0.1,
+            x_sc: 0.050,
+            k_sc: 2000.0,
+            accel_cutoff_hz: 10.0,
+        }
     }
 }
 
@@ -96,7 +111,8 @@ pub struct NeedleInsertion {
     condition: NeedleCondition,
     x_t: f64,
     v_t: f64,
-    last_v: Option<f64>,
+    accel: Differentiator<f64>,
+    accel_filter: Option<LowPass<f64>>,
     constraint: GodObject,
     peak: f64,
     probe: Arc<NeedleProbe>,
@@ -105,13 +121,27 @@ pub struct NeedleInsertion {
 impl NeedleInsertion {
     /// The tissue at rest, the needle outside.
     pub fn new(p: NeedleParams) -> Result<NeedleInsertion> {
-        for (n, v) in [("k_t", p.k_t), ("b_t", p.b_t), ("v_t", p.v_t), ("f_p", p.f_p)] {
+        for (n, v) in [
+            ("k_t", p.k_t),
+            ("b_t", p.b_t),
+            ("v_t", p.v_t),
+            ("f_p", p.f_p),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(crate::Error::invalid(format!("needle: {n} must be finite and >= 0, got {v}")));
+                return Err(crate::Error::invalid(format!(
+                    "needle: {n} must be finite and >= 0, got {v}"
+                )));
             }
         }
         if !(p.m_t.is_finite() && p.m_t > 0.0 && p.x_sc.is_finite() && p.x_sc > 0.0) {
-            return Err(crate::Error::invalid("needle: m_t and x_sc must be finite and > 0"));
+            return Err(crate::Error::invalid(
+                "needle: m_t and x_sc must be finite and > 0",
+            ));
+        }
+        if !(p.accel_cutoff_hz.is_finite() && p.accel_cutoff_hz > 0.0) {
+            return Err(crate::Error::invalid(
+                "needle: accel_cutoff_hz must be finite and > 0",
+            ));
         }
         // The forbidden region z > x_sc: free space is on the -z side of the plane.
         let mut constraint = GodObject::new(Vec3::ZERO, p.k_sc, 0.0)?;
@@ -122,7 +152,8 @@ impl NeedleInsertion {
             condition: NeedleCondition::NoContact,
             x_t: 0.0,
             v_t: 0.0,
-            last_v: None,
+            accel: Differentiator::new(),
+            accel_filter: None,
             constraint,
             peak: 0.0,
             probe,
@@ -154,9 +185,16 @@ impl NeedleInsertion {
 impl Environment for NeedleInsertion {
     fn step(&mut self, dt: f64, position: Vec3, velocity: Vec3) -> Vec3 {
         let (x, v) = (position.z, velocity.z);
-        // The needle's acceleration: while in contact the surface moves with the needle.
-        let a = self.last_v.map_or(0.0, |lv| if dt > 0.0 { (v - lv) / dt } else { 0.0 });
-        self.last_v = Some(v);
+        // The needle's acceleration (low-passed): while in contact the surface moves with the needle.
+        let raw = self.accel.step(v, dt);
+        if self
+            .accel_filter
+            .as_mut()
+            .is_none_or(|f| f.set_dt(dt).is_err())
+        {
+            self.accel_filter = LowPass::butterworth(self.p.accel_cutoff_hz, dt).ok();
+        }
+        let a = self.accel_filter.as_mut().map_or(0.0, |f| f.step(raw));
         let mut resist = 0.0;
         match self.condition {
             NeedleCondition::NoContact => {
@@ -198,9 +236,15 @@ impl Environment for NeedleInsertion {
         // The stiff constraint, through the god-object (zero force outside the region).
         resist -= self.constraint.update(position * Vec3::Z, Vec3::ZERO).z;
         self.peak = self.peak.max(x - self.p.x_sc);
-        self.probe.surface.store(self.x_t.to_bits(), Ordering::Relaxed);
-        self.probe.condition.store(self.condition as u64, Ordering::Relaxed);
-        self.probe.peak_penetration.store(self.peak.max(0.0).to_bits(), Ordering::Relaxed);
+        self.probe
+            .surface
+            .store(self.x_t.to_bits(), Ordering::Relaxed);
+        self.probe
+            .condition
+            .store(self.condition as u64, Ordering::Relaxed);
+        self.probe
+            .peak_penetration
+            .store(self.peak.max(0.0).to_bits(), Ordering::Relaxed);
         Vec3::new(0.0, 0.0, -resist)
     }
 
@@ -208,7 +252,8 @@ impl Environment for NeedleInsertion {
         self.condition = NeedleCondition::NoContact;
         self.x_t = 0.0;
         self.v_t = 0.0;
-        self.last_v = None;
+        self.accel.reset();
+        self.accel_filter = None;
         self.peak = 0.0;
     }
 }
@@ -273,7 +318,11 @@ mod tests {
             n.step(dt, Vec3::new(0.0, 0.0, -0.01), Vec3::ZERO);
         }
         assert_eq!(n.condition(), NeedleCondition::NoContact);
-        assert!(n.surface().abs() < 1e-3, "the surface relaxed back: {}", n.surface());
+        assert!(
+            n.surface().abs() < 1e-3,
+            "the surface relaxed back: {}",
+            n.surface()
+        );
         assert_eq!(n.probe().punctures(), 1);
     }
 }

@@ -15,8 +15,8 @@ use crate::device::{CutaneousState, MasterState, SlaveCommand, SlaveState};
 use crate::units::Vec3;
 
 pub mod direct;
-pub mod passivity;
 pub mod filter;
+pub mod passivity;
 pub mod predictive;
 
 /// Messages a half may send in one tick: a fixed-capacity buffer, so sending never allocates.

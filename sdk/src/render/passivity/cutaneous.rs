@@ -18,7 +18,10 @@ pub struct CutaneousMap {
 
 impl Default for CutaneousMap {
     fn default() -> Self {
-        CutaneousMap { rotation: super::needle_fingertip_rotation(), gain: 1.0 }
+        CutaneousMap {
+            rotation: super::needle_fingertip_rotation(),
+            gain: 1.0,
+        }
     }
 }
 

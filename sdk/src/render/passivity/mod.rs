@@ -134,10 +134,22 @@ impl PassivityConfig {
     /// Checks every parameter.
     pub fn validate(&self) -> Result<()> {
         let pos = |n: &str, v: f64| {
-            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::invalid(format!("passivity: {n} must be finite and > 0, got {v}"))) }
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::invalid(format!(
+                    "passivity: {n} must be finite and > 0, got {v}"
+                )))
+            }
         };
         let nonneg = |n: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(Error::invalid(format!("passivity: {n} must be finite and >= 0, got {v}"))) }
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(Error::invalid(format!(
+                    "passivity: {n} must be finite and >= 0, got {v}"
+                )))
+            }
         };
         nonneg("master_tank", self.master_tank)?;
         nonneg("slave_tank", self.slave_tank)?;
@@ -148,12 +160,17 @@ impl PassivityConfig {
         pos("master_mass", self.master_mass)?;
         pos("slave_mass", self.slave_mass)?;
         if !(self.beta.is_finite() && self.beta > 0.0 && self.beta <= 1.0) {
-            return Err(Error::invalid(format!("passivity: beta must be in (0, 1], got {}", self.beta)));
+            return Err(Error::invalid(format!(
+                "passivity: beta must be in (0, 1], got {}",
+                self.beta
+            )));
         }
         if let Some(m) = self.tank_max
             && !(m.is_finite() && m >= self.master_tank.max(self.slave_tank))
         {
-            return Err(Error::invalid("passivity: tank_max must be finite and >= both initial tanks"));
+            return Err(Error::invalid(
+                "passivity: tank_max must be finite and >= both initial tanks",
+            ));
         }
         if let Layer::Tdpa(t) = self.layer {
             nonneg("tdpa.v_min", t.v_min)?;
@@ -189,7 +206,14 @@ pub fn gamma(tau: crate::Vec3, velocity: crate::Vec3, h: f64, dt: f64, mass: f64
 /// action, predicted from the velocity the committed force leads to. Returns (gamma, energy left
 /// for the new action).
 #[inline]
-pub fn plan(tau: crate::Vec3, committed: crate::Vec3, velocity: crate::Vec3, h: f64, dt: f64, mass: f64) -> (f64, f64) {
+pub fn plan(
+    tau: crate::Vec3,
+    committed: crate::Vec3,
+    velocity: crate::Vec3,
+    h: f64,
+    dt: f64,
+    mass: f64,
+) -> (f64, f64) {
     let w_committed = committed.dot(velocity * dt + committed * (dt * dt / (2.0 * mass)));
     let h_left = h - w_committed.max(0.0);
     let v_next = velocity + committed * (dt / mass);
@@ -226,11 +250,26 @@ mod tests {
     #[test]
     fn bad_parameters_are_refused() {
         for bad in [
-            PassivityConfig { beta: 0.0, ..Default::default() },
-            PassivityConfig { beta: f64::NAN, ..Default::default() },
-            PassivityConfig { master_tank: -1.0, ..Default::default() },
-            PassivityConfig { slave_mass: 0.0, ..Default::default() },
-            PassivityConfig { tank_max: Some(0.001), ..Default::default() },
+            PassivityConfig {
+                beta: 0.0,
+                ..Default::default()
+            },
+            PassivityConfig {
+                beta: f64::NAN,
+                ..Default::default()
+            },
+            PassivityConfig {
+                master_tank: -1.0,
+                ..Default::default()
+            },
+            PassivityConfig {
+                slave_mass: 0.0,
+                ..Default::default()
+            },
+            PassivityConfig {
+                tank_max: Some(0.001),
+                ..Default::default()
+            },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }

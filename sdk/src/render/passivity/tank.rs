@@ -43,15 +43,21 @@ impl EnergyTank {
     /// A tank holding `initial` J that sends `beta` of its energy each tick, with an optional ceiling.
     pub fn new(initial: f64, beta: f64, h_max: Option<f64>) -> Result<EnergyTank> {
         if !(initial.is_finite() && initial >= 0.0) {
-            return Err(Error::invalid(format!("initial tank energy must be finite and >= 0 J, got {initial}")));
+            return Err(Error::invalid(format!(
+                "initial tank energy must be finite and >= 0 J, got {initial}"
+            )));
         }
         if !(beta.is_finite() && (0.0..=1.0).contains(&beta)) {
-            return Err(Error::invalid(format!("beta must be in [0, 1], got {beta}")));
+            return Err(Error::invalid(format!(
+                "beta must be in [0, 1], got {beta}"
+            )));
         }
         if let Some(m) = h_max
             && !(m.is_finite() && m >= initial)
         {
-            return Err(Error::invalid(format!("h_max must be finite and >= the initial energy, got {m}")));
+            return Err(Error::invalid(format!(
+                "h_max must be finite and >= the initial energy, got {m}"
+            )));
         }
         Ok(EnergyTank {
             h: initial,
@@ -59,7 +65,10 @@ impl EnergyTank {
             h_max,
             window: SeqWindow::default(),
             next_seq: 1,
-            totals: TankTotals { initial, ..Default::default() },
+            totals: TankTotals {
+                initial,
+                ..Default::default()
+            },
         })
     }
 
@@ -111,7 +120,11 @@ impl EnergyTank {
         self.totals.sent += out;
         let seq = self.next_seq;
         self.next_seq += 1;
-        Some(Message::Energy { t, seq, joules: out })
+        Some(Message::Energy {
+            t,
+            seq,
+            joules: out,
+        })
     }
 }
 
@@ -127,7 +140,11 @@ impl TankProbe {
     #[inline]
     pub fn publish(&self, tank: &EnergyTank) {
         let t = tank.totals;
-        for (slot, v) in self.values.iter().zip([tank.h, t.initial, t.work, t.sent, t.received, t.discarded]) {
+        for (slot, v) in
+            self.values
+                .iter()
+                .zip([tank.h, t.initial, t.work, t.sent, t.received, t.discarded])
+        {
             slot.store(v.to_bits(), Ordering::Relaxed);
         }
         self.repeats.store(t.repeats, Ordering::Relaxed);
@@ -158,7 +175,9 @@ mod tests {
     fn packets_move_energy_and_repeats_never_create_it() {
         let mut a = EnergyTank::new(0.010, 0.1, Some(0.050)).unwrap();
         let mut b = EnergyTank::new(0.010, 0.1, Some(0.050)).unwrap();
-        let Some(Message::Energy { seq, joules, .. }) = a.emit(0.0) else { panic!() };
+        let Some(Message::Energy { seq, joules, .. }) = a.emit(0.0) else {
+            panic!()
+        };
         assert!((joules - 0.001).abs() < 1e-15 && (a.energy() - 0.009).abs() < 1e-15);
         b.receive(seq, joules);
         b.receive(seq, joules); // duplicated by the channel

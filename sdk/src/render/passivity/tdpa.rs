@@ -21,13 +21,22 @@ pub struct TdpaConfig {
 
 impl Default for TdpaConfig {
     fn default() -> Self {
-        TdpaConfig { v_min: 1e-4, a_max: 200.0 }
+        TdpaConfig {
+            v_min: 1e-4,
+            a_max: 200.0,
+        }
     }
 }
 
 /// The controller alone: the corrected force and the damping coefficient used, for energy `e` (J).
 #[inline]
-pub fn correct(cfg: &TdpaConfig, force: crate::Vec3, velocity: crate::Vec3, e: f64, dt: f64) -> (crate::Vec3, f64) {
+pub fn correct(
+    cfg: &TdpaConfig,
+    force: crate::Vec3,
+    velocity: crate::Vec3,
+    e: f64,
+    dt: f64,
+) -> (crate::Vec3, f64) {
     let v2 = velocity.length_squared();
     if e < 0.0 && v2.sqrt() > cfg.v_min {
         let a = (-e / (dt * v2)).min(cfg.a_max);
@@ -49,7 +58,11 @@ pub struct TdpaObserver {
 impl TdpaObserver {
     /// An observer starting at `energy` J.
     pub fn new(energy: f64, cfg: TdpaConfig) -> Self {
-        TdpaObserver { energy, cfg, last: None }
+        TdpaObserver {
+            energy,
+            cfg,
+            last: None,
+        }
     }
 
     /// One step at position `x` (m) and velocity `v` (m/s) with the desired force `f` (N): observes
@@ -73,18 +86,35 @@ mod tests {
 
     #[test]
     fn single_step_values() {
-        let cfg = TdpaConfig { v_min: 1e-4, a_max: 1000.0 };
+        let cfg = TdpaConfig {
+            v_min: 1e-4,
+            a_max: 1000.0,
+        };
         let mut o = TdpaObserver::new(0.0, cfg);
         // First step: nothing observed yet, energy 0: the force passes.
         let f0 = Vec3::new(0.0, 0.0, 1.0);
         assert_eq!(o.step(Vec3::ZERO, Vec3::ZERO, f0, 1e-3), f0);
         // 1 N held over 1 mm: 1 mJ of work, E = -1 mJ. At 0.1 m/s and 1 ms:
         // a = 1e-3 / (1e-3 * 0.01) = 100 N s/m, F' = F - a v = 1 - 10 = -9 N, E back to 0.
-        let f = o.step(Vec3::new(0.0, 0.0, 1e-3), Vec3::new(0.0, 0.0, 0.1), f0, 1e-3);
+        let f = o.step(
+            Vec3::new(0.0, 0.0, 1e-3),
+            Vec3::new(0.0, 0.0, 0.1),
+            f0,
+            1e-3,
+        );
         assert!((o.energy - 0.0).abs() < 1e-15, "{}", o.energy);
         assert!((f.z - (-9.0)).abs() < 1e-12, "{f}");
         // Capped at a_max.
-        let (f, a) = correct(&TdpaConfig { v_min: 1e-4, a_max: 50.0 }, f0, Vec3::new(0.0, 0.0, 0.1), -1e-3, 1e-3);
+        let (f, a) = correct(
+            &TdpaConfig {
+                v_min: 1e-4,
+                a_max: 50.0,
+            },
+            f0,
+            Vec3::new(0.0, 0.0, 0.1),
+            -1e-3,
+            1e-3,
+        );
         assert_eq!(a, 50.0);
         assert!((f.z - (1.0 - 5.0)).abs() < 1e-12);
     }
@@ -93,9 +123,17 @@ mod tests {
     fn passes_through_bit_identical() {
         let cfg = TdpaConfig::default();
         let f = Vec3::new(0.123456789, -2.5, 1e-7);
-        for (e, v) in [(0.0, Vec3::X), (1e-3, Vec3::X * 5.0), (-1.0, Vec3::X * 1e-5), (-1.0, Vec3::ZERO)] {
+        for (e, v) in [
+            (0.0, Vec3::X),
+            (1e-3, Vec3::X * 5.0),
+            (-1.0, Vec3::X * 1e-5),
+            (-1.0, Vec3::ZERO),
+        ] {
             let (out, a) = correct(&cfg, f, v, e, 1e-3);
-            assert_eq!(out.to_array().map(f64::to_bits), f.to_array().map(f64::to_bits));
+            assert_eq!(
+                out.to_array().map(f64::to_bits),
+                f.to_array().map(f64::to_bits)
+            );
             assert_eq!(a, 0.0);
         }
     }

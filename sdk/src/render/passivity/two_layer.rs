@@ -3,13 +3,13 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use crate::SlaveCommand;
 use crate::channel::Message;
 use crate::error::Result;
 use crate::render::passivity::tank::{EnergyTank, TankProbe};
 use crate::render::passivity::{Feedback, Layer, PassivityConfig, plan, tdpa};
 use crate::render::{MasterContext, MasterHalf, SlaveContext, SlaveHalf, post};
 use crate::units::Vec3;
-use crate::SlaveCommand;
 
 /// The forces of one tick of a half, published for tests and displays (no locks).
 #[derive(Debug, Default)]
@@ -42,8 +42,17 @@ impl SplitProbe {
 
     /// The last published split.
     pub fn read(&self) -> Split {
-        let v = |i: usize| Vec3::from_array([0, 1, 2].map(|j| f64::from_bits(self.slots[3 * i + j].load(Ordering::Relaxed))));
-        Split { tau_tl: v(0), tau_pl: v(1), tau_tlc: v(2), tau_c: v(3) }
+        let v = |i: usize| {
+            Vec3::from_array(
+                [0, 1, 2].map(|j| f64::from_bits(self.slots[3 * i + j].load(Ordering::Relaxed))),
+            )
+        };
+        Split {
+            tau_tl: v(0),
+            tau_pl: v(1),
+            tau_tlc: v(2),
+            tau_c: v(3),
+        }
     }
 }
 
@@ -93,7 +102,9 @@ impl MasterHalf for PassivityMaster {
         let uses_tank = self.uses_tank();
         for m in ctx.inbox {
             match *m {
-                Message::SlaveState { force, .. } => self.feedback = self.cfg.map.force_to_master(force),
+                Message::SlaveState { force, .. } => {
+                    self.feedback = self.cfg.map.force_to_master(force)
+                }
                 Message::Energy { seq, joules, .. } if uses_tank => self.tank.receive(seq, joules),
                 _ => {}
             }
@@ -109,7 +120,10 @@ impl MasterHalf for PassivityMaster {
         }
         let h = self.tank.energy();
         let tau_tl = self.feedback;
-        let mut split = Split { tau_tl, ..Default::default() };
+        let mut split = Split {
+            tau_tl,
+            ..Default::default()
+        };
         let mut scale = 1.0;
         if self.cfg.feedback == Feedback::C {
             split.tau_c = tau_tl;
@@ -140,14 +154,25 @@ impl MasterHalf for PassivityMaster {
             ctx.fingertip_force = render;
             clipped = clip.length();
         }
-        post(ctx.outbox, Message::MasterState { t: ctx.t, position: x, velocity: v });
+        post(
+            ctx.outbox,
+            Message::MasterState {
+                t: ctx.t,
+                position: x,
+                velocity: v,
+            },
+        );
         ctx.aux = [h, scale, split.tau_c.length(), clipped];
         self.tank_probe.publish(&self.tank);
         self.split_probe.publish(&split);
     }
 
     fn aux_names(&self) -> [&'static str; 4] {
-        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) { "tdpa_damping" } else { "gamma" };
+        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) {
+            "tdpa_damping"
+        } else {
+            "gamma"
+        };
         ["tank_energy", second, "tau_c_norm", "tau_c_clipped"]
     }
 }
@@ -198,8 +223,13 @@ impl SlaveHalf for PassivitySlave {
         let uses_tank = self.uses_tank();
         for m in ctx.inbox {
             match *m {
-                Message::MasterState { position, velocity, .. } => {
-                    self.target = Some((self.cfg.map.position_to_slave(position), self.cfg.map.velocity_to_slave(velocity)));
+                Message::MasterState {
+                    position, velocity, ..
+                } => {
+                    self.target = Some((
+                        self.cfg.map.position_to_slave(position),
+                        self.cfg.map.velocity_to_slave(velocity),
+                    ));
                 }
                 Message::Energy { seq, joules, .. } if uses_tank => self.tank.receive(seq, joules),
                 _ => {}
@@ -250,7 +280,12 @@ impl SlaveHalf for PassivitySlave {
         }
         post(
             ctx.outbox,
-            Message::SlaveState { t: ctx.t, position: x, velocity: v, force: ctx.slave.contact_force },
+            Message::SlaveState {
+                t: ctx.t,
+                position: x,
+                velocity: v,
+                force: ctx.slave.contact_force,
+            },
         );
         ctx.aux = [h, scale, split.tau_tl.length(), 0.0];
         self.tank_probe.publish(&self.tank);
@@ -258,7 +293,11 @@ impl SlaveHalf for PassivitySlave {
     }
 
     fn aux_names(&self) -> [&'static str; 4] {
-        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) { "tdpa_damping" } else { "gamma" };
+        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) {
+            "tdpa_damping"
+        } else {
+            "gamma"
+        };
         ["tank_energy", second, "tau_tl_norm", ""]
     }
 }
