@@ -57,7 +57,7 @@ impl MasterTrace<'_> {
         if self.t.len() != self.x.len() || self.t.len() != self.f.len() {
             return Err(Error::invalid("master trace: t, x and f differ in length"));
         }
-        if self.t.windows(2).any(|w| !(w[1] >= w[0])) {
+        if self.t.iter().any(|t| t.is_nan()) || self.t.windows(2).any(|w| w[1] < w[0]) {
             return Err(Error::invalid("master trace: times must be non-decreasing"));
         }
         Ok(())
@@ -92,6 +92,15 @@ impl Default for MatchConfig {
             slow_speed: 0.5e-3,
         }
     }
+}
+
+/// Whether a master sample at `t` lies before the window of a slave sample at `ts` (`ts - t > W`,
+/// or not comparable): the complement of the window test `ts - t <= W`.
+#[inline(always)]
+fn before_window(ts: f64, t: f64, window: f64) -> bool {
+    (ts - t)
+        .partial_cmp(&window)
+        .is_none_or(std::cmp::Ordering::is_gt)
 }
 
 /// Whether master segment `j` matches position `c` with slave velocity `v`.
@@ -173,15 +182,23 @@ impl<'a> MasterIndex<'a> {
     /// (m/s), by the rule of the [module docs](self).
     #[inline]
     pub fn find(&self, ts: f64, c: f64, v: f64, config: &MatchConfig) -> Option<usize> {
-        let (tm, xm) = (self.trace.t, self.trace.x);
-        // Segments j with t[j + 1] < ts: j + 1 < p where p = #(t < ts).
+        let tm = self.trace.t;
         let p = tm.partition_point(|&t| t < ts);
+        let q = tm.partition_point(|&t| before_window(ts, t, config.window));
+        self.scan(p, q, c, v, config)
+    }
+
+    /// The backward scan, given `p` = the number of master samples before `ts` and `q` = the first
+    /// master sample inside the window.
+    #[inline]
+    fn scan(&self, p: usize, q: usize, c: f64, v: f64, config: &MatchConfig) -> Option<usize> {
+        let xm = self.trace.x;
+        // Segments j with t[j + 1] < ts: j + 1 < p.
         if p < 2 {
             return None;
         }
         let hi = p - 2;
         // Segments j with ts - t[j] <= W: j >= q.
-        let q = tm.partition_point(|&t| !(ts - t <= config.window));
         if q > hi {
             return None;
         }
@@ -215,8 +232,26 @@ pub fn find_matches(
 ) -> Result<Vec<Option<usize>>> {
     slave.validate()?;
     let index = MasterIndex::new(*master)?;
+    let tm = master.t;
+    // Slave times usually increase: the window's ends then only move forward (no binary search).
+    let (mut p, mut q, mut last) = (0usize, 0usize, f64::NEG_INFINITY);
     Ok(range
-        .map(|k| index.find(slave.t[k], slave.x[k], slave.v[k], config))
+        .map(|k| {
+            let ts = slave.t[k];
+            if ts >= last {
+                while p < tm.len() && tm[p] < ts {
+                    p += 1;
+                }
+                while q < tm.len() && before_window(ts, tm[q], config.window) {
+                    q += 1;
+                }
+            } else {
+                p = tm.partition_point(|&t| t < ts);
+                q = tm.partition_point(|&t| before_window(ts, t, config.window));
+            }
+            last = ts;
+            index.scan(p, q, slave.x[k], slave.v[k], config)
+        })
         .collect())
 }
 
@@ -555,6 +590,15 @@ mod tests {
             let fast = find_matches(&m, &s, 0..ns, &cfg).unwrap();
             let naive = find_matches_naive(&m, &s, 0..ns, &cfg).unwrap();
             assert_eq!(fast, naive, "trial {trial}");
+            // The one-sample search (binary searches instead of moving window ends) agrees too.
+            let index = MasterIndex::new(m).unwrap();
+            for k in (0..ns).rev() {
+                assert_eq!(
+                    index.find(st[k], sx[k], sv[k], &cfg),
+                    fast[k],
+                    "trial {trial}"
+                );
+            }
             total_matched += fast.iter().filter(|m| m.is_some()).count();
         }
         assert!(

@@ -231,27 +231,29 @@ fn predictive(c: &mut Criterion) {
     let dt = 1.0 / 200.0;
     let mut kv = KelvinVoigtEstimator::new(EstimatorConfig::default(), dt).expect("estimator");
     let mut hc = HuntCrossleyEstimator::new(EstimatorConfig::default(), dt).expect("estimator");
-    let mut k = 0u64;
     // Indentation 2-8 mm, rate +-10 mm/s, force of a 0.1 N/mm^1.5 foam: every sample is accepted.
-    let mut sample = move || {
-        k += 1;
-        let p = (k % 1000) as f64 * 0.006_283;
-        let x = 5.0 + 3.0 * p.sin();
-        let v = 10.0 * p.cos();
-        (x, v, 0.1 * x.powf(1.5) * (1.0 + 0.03 * v))
-    };
-    let mut s = sample;
+    // Precomputed, so the benchmark times the update and not the test signal.
+    let samples: Vec<(f64, f64, f64)> = (0..1024)
+        .map(|k| {
+            let p = k as f64 * std::f64::consts::TAU / 1024.0;
+            let x = 5.0 + 3.0 * p.sin();
+            let v = 10.0 * p.cos();
+            (x, v, 0.1 * x.powf(1.5) * (1.0 + 0.03 * v))
+        })
+        .collect();
+    let mut k = 0usize;
     c.bench_function("predictive/ewrls_update_kv", |b| {
         b.iter(|| {
-            let (x, v, f) = s();
+            k = (k + 1) & 1023;
+            let (x, v, f) = samples[k];
             black_box(kv.update_mm(black_box(x), black_box(v), black_box(f)))
         })
     });
     assert!(kv.updates() > 1000);
-    s = sample;
     c.bench_function("predictive/ewrls_update_hc", |b| {
         b.iter(|| {
-            let (x, v, f) = s();
+            k = (k + 1) & 1023;
+            let (x, v, f) = samples[k];
             black_box(hc.update_mm(black_box(x), black_box(v), black_box(f)))
         })
     });

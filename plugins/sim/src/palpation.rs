@@ -190,7 +190,7 @@ impl PalpationOperator {
 
     /// The intended depth below the start (m), its rate (m/s) and acceleration (m/s^2) at `t` (s).
     pub fn intent(&self, t: f64) -> (f64, f64, f64) {
-        if !(t >= 0.0) || t >= self.end {
+        if t.is_nan() || t < 0.0 || t >= self.end {
             return (0.0, 0.0, 0.0);
         }
         let i = self.times.partition_point(|&s| s <= t) - 1;
@@ -275,7 +275,7 @@ mod tests {
             t += 1e-3;
         }
         assert!(
-            hi <= 0.012 + 1e-12 && lo >= 0.012 - 0.0033 && lo < 0.012 - 0.0026,
+            hi <= 0.012 + 1e-12 && (0.012 - 0.0033..0.012 - 0.0026).contains(&lo),
             "{lo} {hi}"
         );
         // Seeded: the same seed gives the same plan, another seed another one.

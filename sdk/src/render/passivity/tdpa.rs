@@ -15,7 +15,9 @@
 pub struct TdpaConfig {
     /// Below this speed (m/s) no damping is added (it would need an unbounded coefficient).
     pub v_min: f64,
-    /// Largest damping coefficient (N s/m).
+    /// Largest damping coefficient (N s/m). Default 200: haptix applies a force one tick after it is
+    /// computed, and a damper acting one tick late on a mass m is unstable above about m / Ts
+    /// (0.2 kg at 1 kHz: 200 N s/m), so a larger cap makes things worse, not safer.
     pub a_max: f64,
 }
 

@@ -72,9 +72,8 @@ impl SpringAdaptorMaster {
                 "spring adaptor normal must be finite and non-zero",
             ));
         }
-        if !(config.max_force.is_finite() && config.max_force >= 0.0)
-            || !(config.max_stiffness.is_finite() && config.max_stiffness >= 0.0)
-        {
+        let limit_ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !limit_ok(config.max_force) || !limit_ok(config.max_stiffness) {
             return Err(Error::invalid(
                 "spring adaptor max force and max stiffness must be finite and >= 0",
             ));

@@ -76,7 +76,7 @@ impl ModelParams {
     /// (Kelvin-Voigt: `K x + B v`) for `x >= 0`, else 0. Not clipped: the renderer clips.
     #[inline]
     pub fn force(&self, x: f64, v: f64) -> f64 {
-        if !(x >= 0.0) {
+        if x.is_nan() || x < 0.0 {
             return 0.0;
         }
         match self.kind {
@@ -243,7 +243,7 @@ impl ContactLatch {
                 });
                 LatchEvent::Latched
             }
-            Some(_) if !(force >= self.release) => {
+            Some(_) if force.is_nan() || force < self.release => {
                 self.contact = None;
                 LatchEvent::Released
             }
@@ -306,9 +306,8 @@ impl EstimatorConfig {
             ));
         }
         ContactLatch::new(self.contact_threshold, self.release_threshold)?;
-        if !(self.min_depth.is_finite() && self.min_depth >= 0.0)
-            || !(self.min_force.is_finite() && self.min_force >= 0.0)
-        {
+        let gate_ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !gate_ok(self.min_depth) || !gate_ok(self.min_force) {
             return Err(Error::invalid("estimator gates must be finite and >= 0"));
         }
         if !self.normal.is_finite() || self.normal.length() < 1e-12 {
