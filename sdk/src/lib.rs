@@ -73,4 +73,6 @@ pub mod guide {
     pub mod writing_a_plugin {}
     #[doc = include_str!("../../docs/teleop.md")]
     pub mod teleop {}
+    #[doc = include_str!("../../docs/passivity.md")]
+    pub mod passivity {}
 }

@@ -152,7 +152,7 @@ pub fn find_matches_naive(
 const BLOCK: usize = 64;
 
 /// The master trace prepared for fast matching: the range of positions over each block of
-/// [`BLOCK`] segments.
+/// 64 segments.
 #[derive(Debug, Clone)]
 pub struct MasterIndex<'a> {
     trace: MasterTrace<'a>,

@@ -646,7 +646,7 @@ mod plots {
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
                 (a.min(v), b.max(v))
             });
-        if !(lo < hi) {
+        if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
             return (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0);
         }
         let pad = 0.05 * (hi - lo);
