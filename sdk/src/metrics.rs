@@ -371,11 +371,12 @@ pub fn contact_onset(t: &[f64], force: &[f64], cutoff_hz: f64, threshold: f64) -
 }
 
 /// The first reversal of a master that moves deeper: the deepest sample after `from` that the
-/// master then leaves by more than `travel`. `depth` increases into the environment.
+/// master then leaves by more than `travel` (of equally deep samples, the last: a hold at the
+/// bottom ends when the master starts back). `depth` increases into the environment.
 pub fn first_reversal(depth: &[f64], from: usize, travel: f64) -> Option<usize> {
     let mut deepest = from;
     for k in from..depth.len() {
-        if depth[k] > depth[deepest] {
+        if depth[k] >= depth[deepest] {
             deepest = k;
         } else if depth[deepest] - depth[k] > travel {
             return Some(deepest);
@@ -634,11 +635,18 @@ mod tests {
         let onset = contact_onset(&t, &force, 5.0, 0.05).unwrap();
         assert!((t[onset] - 1.28).abs() < 0.05, "{}", t[onset]);
         let rev = first_reversal(&depth, onset, 1e-4).unwrap();
-        // The deepest point is reached at 3 s (the hold keeps it, and ties keep the first).
-        assert!((t[rev] - 3.0).abs() < 1e-9, "{}", t[rev]);
+        // The deepest point is held from 3 s to 4 s; the master turns back at the end of the hold.
+        assert!((t[rev] - 4.0).abs() < 1e-9, "{}", t[rev]);
         let phase = palpation_phase(&t, &depth, &t, &force, 20.0, &PhaseConfig::default()).unwrap();
-        // Starts 2 s after contact (later than the reversal), ends at the retraction.
-        assert!((t[phase.start] - (t[onset] + 2.0)).abs() < dt + 1e-9);
+        // Starts at the reversal (later than 2 s after contact), ends at the retraction.
+        assert_eq!(phase.start, rev);
+        // With a longer settling time the 2 s rule wins.
+        let late = PhaseConfig {
+            settle: 4.0,
+            ..Default::default()
+        };
+        let phase2 = palpation_phase(&t, &depth, &t, &force, 20.0, &late).unwrap();
+        assert!((t[phase2.start] - (t[onset] + 4.0)).abs() < dt + 1e-9);
         assert!((t[phase.end] - 20.0).abs() < 1e-9);
         assert!((rmse(&[3.0, 4.0]) - (12.5f64).sqrt()).abs() < 1e-12);
         assert_eq!(mean(&[1.0, 2.0, 6.0]), 3.0);
