@@ -8,7 +8,7 @@ use crate::channel::Message;
 use crate::error::Result;
 use crate::render::passivity::tank::{EnergyTank, TankProbe};
 use crate::render::passivity::{Feedback, Layer, PassivityConfig, plan, tdpa};
-use crate::render::{MasterContext, MasterHalf, SlaveContext, SlaveHalf, post};
+use crate::render::{MasterContext, MasterHalf, Outbox, SlaveContext, SlaveHalf, post};
 use crate::units::Vec3;
 
 /// The forces of one tick of a half, published for tests and displays (no locks).
@@ -56,16 +56,91 @@ impl SplitProbe {
     }
 }
 
+/// What both halves share: the tank and its probes, the exact work accounting, and the passivity
+/// layer (DESIGN 8.1 steps 1-4 and 6 are the same on each side).
+#[derive(Debug)]
+struct SideEnergy {
+    tank: EnergyTank,
+    tank_probe: Arc<TankProbe>,
+    split_probe: Arc<SplitProbe>,
+    /// Position and applied force at the last tick.
+    prev: Option<(Vec3, Vec3)>,
+    /// False in mode C and without a passivity layer: the tank only keeps the books.
+    uses_tank: bool,
+    layer: Layer,
+    mass: f64,
+}
+
+impl SideEnergy {
+    fn new(cfg: &PassivityConfig, initial: f64, mass: f64) -> Result<Self> {
+        Ok(SideEnergy {
+            tank: EnergyTank::new(initial, cfg.beta, cfg.tank_max)?,
+            tank_probe: Arc::new(TankProbe::default()),
+            split_probe: Arc::new(SplitProbe::default()),
+            prev: None,
+            uses_tank: cfg.feedback != Feedback::C && !matches!(cfg.layer, Layer::Bypass),
+            layer: cfg.layer,
+            mass,
+        })
+    }
+
+    /// Takes in an energy packet (ignored when the tank only keeps the books).
+    fn receive(&mut self, seq: u64, joules: f64) {
+        if self.uses_tank {
+            self.tank.receive(seq, joules);
+        }
+    }
+
+    /// Pays the exact work of the force applied over the last sample and sends this tick's packet;
+    /// `applied` is the force the device applies from this tick on. Returns the tank's energy.
+    fn account(&mut self, x: Vec3, applied: Vec3, t: f64, outbox: &mut Outbox) -> f64 {
+        if let Some((x_prev, f_prev)) = self.prev {
+            self.tank.pay(f_prev.dot(x - x_prev));
+        }
+        self.prev = Some((x, applied));
+        if self.uses_tank
+            && let Some(p) = self.tank.emit(t)
+        {
+            post(outbox, p);
+        }
+        self.tank.energy()
+    }
+
+    /// The passivity layer: what of `tau_tl` may act, and the layer's figure (gamma, or the TDPA
+    /// damping), given the force `committed` for the current sample.
+    fn limit(&self, tau_tl: Vec3, committed: Vec3, v: Vec3, h: f64, dt: f64) -> (Vec3, f64) {
+        if !self.uses_tank {
+            return (tau_tl, 1.0);
+        }
+        let (g, h_left) = plan(tau_tl, committed, v, h, dt, self.mass);
+        match self.layer {
+            Layer::TwoLayer => (g * tau_tl, g),
+            Layer::Tdpa(c) => tdpa::correct(&c, tau_tl, v, h_left, dt),
+            Layer::Bypass => (tau_tl, 1.0),
+        }
+    }
+
+    fn publish(&self, split: &Split) {
+        self.tank_probe.publish(&self.tank);
+        self.split_probe.publish(split);
+    }
+
+    fn aux_names(&self) -> &'static str {
+        if matches!(self.layer, Layer::Tdpa(_)) {
+            "tdpa_damping"
+        } else {
+            "gamma"
+        }
+    }
+}
+
 /// The master half: renders the delayed slave force through the passivity layer and sends the cut to
 /// the fingertip display.
 #[derive(Debug)]
 pub struct PassivityMaster {
     cfg: PassivityConfig,
-    tank: EnergyTank,
-    tank_probe: Arc<TankProbe>,
-    split_probe: Arc<SplitProbe>,
+    side: SideEnergy,
     feedback: Vec3,
-    prev: Option<(Vec3, Vec3)>,
 }
 
 impl PassivityMaster {
@@ -73,52 +148,36 @@ impl PassivityMaster {
     pub fn new(cfg: PassivityConfig) -> Result<Self> {
         cfg.validate()?;
         Ok(PassivityMaster {
-            tank: EnergyTank::new(cfg.master_tank, cfg.beta, cfg.tank_max)?,
+            side: SideEnergy::new(&cfg, cfg.master_tank, cfg.master_mass)?,
             cfg,
-            tank_probe: Arc::new(TankProbe::default()),
-            split_probe: Arc::new(SplitProbe::default()),
             feedback: Vec3::ZERO,
-            prev: None,
         })
     }
 
     /// The master tank, published every tick.
     pub fn tank_probe(&self) -> Arc<TankProbe> {
-        self.tank_probe.clone()
+        self.side.tank_probe.clone()
     }
 
     /// The force split, published every tick.
     pub fn split_probe(&self) -> Arc<SplitProbe> {
-        self.split_probe.clone()
-    }
-
-    fn uses_tank(&self) -> bool {
-        self.cfg.feedback != Feedback::C && !matches!(self.cfg.layer, Layer::Bypass)
+        self.side.split_probe.clone()
     }
 }
 
 impl MasterHalf for PassivityMaster {
     fn tick(&mut self, ctx: &mut MasterContext<'_>) {
-        let uses_tank = self.uses_tank();
         for m in ctx.inbox {
             match *m {
                 Message::SlaveState { force, .. } => {
                     self.feedback = self.cfg.map.force_to_master(force)
                 }
-                Message::Energy { seq, joules, .. } if uses_tank => self.tank.receive(seq, joules),
+                Message::Energy { seq, joules, .. } => self.side.receive(seq, joules),
                 _ => {}
             }
         }
         let (x, v) = (ctx.master.position, ctx.master.velocity);
-        // Exact work of the force the device applied over the last sample (after the safety layer).
-        if let Some((x_prev, f_prev)) = self.prev {
-            self.tank.pay(f_prev.dot(x - x_prev));
-        }
-        self.prev = Some((x, ctx.master.force));
-        if uses_tank && let Some(p) = self.tank.emit(ctx.t) {
-            post(ctx.outbox, p);
-        }
-        let h = self.tank.energy();
+        let h = self.side.account(x, ctx.master.force, ctx.t, ctx.outbox);
         let tau_tl = self.feedback;
         let mut split = Split {
             tau_tl,
@@ -128,21 +187,8 @@ impl MasterHalf for PassivityMaster {
         if self.cfg.feedback == Feedback::C {
             split.tau_c = tau_tl;
         } else {
-            let committed = ctx.master.force;
-            let (g, h_left) = plan(tau_tl, committed, v, h, ctx.dt, self.cfg.master_mass);
-            split.tau_pl = match self.cfg.layer {
-                Layer::TwoLayer => {
-                    scale = g;
-                    scale * tau_tl
-                }
-                Layer::Tdpa(c) => {
-                    let (f, a) = tdpa::correct(&c, tau_tl, v, h_left, ctx.dt);
-                    scale = a;
-                    f
-                }
-                Layer::Bypass => tau_tl,
-            };
-            if uses_tank && h < self.cfg.tank_desired {
+            (split.tau_pl, scale) = self.side.limit(tau_tl, ctx.master.force, v, h, ctx.dt);
+            if self.side.uses_tank && h < self.cfg.tank_desired {
                 split.tau_tlc = -self.cfg.alpha * (self.cfg.tank_desired - h) * v;
             }
             split.tau_c = tau_tl - split.tau_pl;
@@ -163,17 +209,16 @@ impl MasterHalf for PassivityMaster {
             },
         );
         ctx.aux = [h, scale, split.tau_c.length(), clipped];
-        self.tank_probe.publish(&self.tank);
-        self.split_probe.publish(&split);
+        self.side.publish(&split);
     }
 
     fn aux_names(&self) -> [&'static str; 4] {
-        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) {
-            "tdpa_damping"
-        } else {
-            "gamma"
-        };
-        ["tank_energy", second, "tau_c_norm", "tau_c_clipped"]
+        [
+            "tank_energy",
+            self.side.aux_names(),
+            "tau_c_norm",
+            "tau_c_clipped",
+        ]
     }
 }
 
@@ -182,11 +227,8 @@ impl MasterHalf for PassivityMaster {
 #[derive(Debug)]
 pub struct PassivitySlave {
     cfg: PassivityConfig,
-    tank: EnergyTank,
-    tank_probe: Arc<TankProbe>,
-    split_probe: Arc<SplitProbe>,
+    side: SideEnergy,
     target: Option<(Vec3, Vec3)>,
-    prev: Option<(Vec3, Vec3)>,
 }
 
 impl PassivitySlave {
@@ -194,33 +236,25 @@ impl PassivitySlave {
     pub fn new(cfg: PassivityConfig) -> Result<Self> {
         cfg.validate()?;
         Ok(PassivitySlave {
-            tank: EnergyTank::new(cfg.slave_tank, cfg.beta, cfg.tank_max)?,
+            side: SideEnergy::new(&cfg, cfg.slave_tank, cfg.slave_mass)?,
             cfg,
-            tank_probe: Arc::new(TankProbe::default()),
-            split_probe: Arc::new(SplitProbe::default()),
             target: None,
-            prev: None,
         })
     }
 
     /// The slave tank, published every tick.
     pub fn tank_probe(&self) -> Arc<TankProbe> {
-        self.tank_probe.clone()
+        self.side.tank_probe.clone()
     }
 
     /// The force split, published every tick.
     pub fn split_probe(&self) -> Arc<SplitProbe> {
-        self.split_probe.clone()
-    }
-
-    fn uses_tank(&self) -> bool {
-        self.cfg.feedback != Feedback::C && !matches!(self.cfg.layer, Layer::Bypass)
+        self.side.split_probe.clone()
     }
 }
 
 impl SlaveHalf for PassivitySlave {
     fn tick(&mut self, ctx: &mut SlaveContext<'_>) {
-        let uses_tank = self.uses_tank();
         for m in ctx.inbox {
             match *m {
                 Message::MasterState {
@@ -231,7 +265,7 @@ impl SlaveHalf for PassivitySlave {
                         self.cfg.map.velocity_to_slave(velocity),
                     ));
                 }
-                Message::Energy { seq, joules, .. } if uses_tank => self.tank.receive(seq, joules),
+                Message::Energy { seq, joules, .. } => self.side.receive(seq, joules),
                 _ => {}
             }
         }
@@ -242,39 +276,15 @@ impl SlaveHalf for PassivitySlave {
             SlaveCommand::Force(f) => f,
             _ => Vec3::ZERO,
         };
-        if let Some((x_prev, f_prev)) = self.prev {
-            self.tank.pay(f_prev.dot(x - x_prev));
-        }
-        self.prev = Some((x, applied));
-        if uses_tank && let Some(p) = self.tank.emit(ctx.t) {
-            post(ctx.outbox, p);
-        }
-        let h = self.tank.energy();
+        let h = self.side.account(x, applied, ctx.t, ctx.outbox);
         let mut split = Split::default();
         let mut scale = 1.0;
         match self.target {
             None => ctx.command = SlaveCommand::Hold,
             Some((xt, vt)) => {
-                let tau_tl = self.cfg.kp * (xt - x) + self.cfg.kd * (vt - v);
-                split.tau_tl = tau_tl;
-                let (g, h_left) = plan(tau_tl, applied, v, h, ctx.dt, self.cfg.slave_mass);
-                split.tau_pl = if !uses_tank {
-                    tau_tl
-                } else {
-                    match self.cfg.layer {
-                        Layer::TwoLayer => {
-                            scale = g;
-                            scale * tau_tl
-                        }
-                        Layer::Tdpa(c) => {
-                            let (f, a) = tdpa::correct(&c, tau_tl, v, h_left, ctx.dt);
-                            scale = a;
-                            f
-                        }
-                        Layer::Bypass => tau_tl,
-                    }
-                };
-                split.tau_c = tau_tl - split.tau_pl;
+                split.tau_tl = self.cfg.kp * (xt - x) + self.cfg.kd * (vt - v);
+                (split.tau_pl, scale) = self.side.limit(split.tau_tl, applied, v, h, ctx.dt);
+                split.tau_c = split.tau_tl - split.tau_pl;
                 ctx.command = SlaveCommand::Force(split.tau_pl);
             }
         }
@@ -288,16 +298,10 @@ impl SlaveHalf for PassivitySlave {
             },
         );
         ctx.aux = [h, scale, split.tau_tl.length(), 0.0];
-        self.tank_probe.publish(&self.tank);
-        self.split_probe.publish(&split);
+        self.side.publish(&split);
     }
 
     fn aux_names(&self) -> [&'static str; 4] {
-        let second = if matches!(self.cfg.layer, Layer::Tdpa(_)) {
-            "tdpa_damping"
-        } else {
-            "gamma"
-        };
-        ["tank_energy", second, "tau_tl_norm", ""]
+        ["tank_energy", self.side.aux_names(), "tau_tl_norm", ""]
     }
 }
