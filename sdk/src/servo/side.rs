@@ -132,19 +132,11 @@ fn fatal(e: &Error) -> bool {
     matches!(e.kind(), ErrorKind::Faulted | ErrorKind::Panic)
 }
 
-/// The master side: a master device (and optionally a cutaneous display, or the master's own
-/// cutaneous role), a master half, a link, the safety layer.
-pub struct MasterSide {
-    master: Box<dyn Device>,
-    cutaneous: Option<Box<dyn Device>>,
-    use_own_cutaneous: bool,
-    pipeline: Box<dyn MasterHalf>,
+/// What both sides do around their devices: the link and its silence watchdog, the live status, the
+/// recorder, and the error that stopped the loop.
+struct Wire {
     link: Box<dyn Link>,
-    config: MasterSideConfig,
-    force_safety: ForceSafety,
-    fingertip_safety: ForceSafety,
-    command: MasterCommand,
-    fingertip: CutaneousCommand,
+    channel_timeout: f64,
     inbox: Inbox,
     outbox: Outbox,
     last_receive: Option<f64>,
@@ -153,11 +145,94 @@ pub struct MasterSide {
     error: Option<Error>,
 }
 
+impl Wire {
+    fn new(link: Box<dyn Link>, channel_timeout: f64) -> Result<Wire> {
+        if !(channel_timeout.is_finite() && channel_timeout > 0.0) {
+            return Err(Error::invalid("channel timeout must be finite and > 0 s"));
+        }
+        Ok(Wire {
+            link,
+            channel_timeout,
+            inbox: Inbox::new(),
+            outbox: Outbox::new(),
+            last_receive: None,
+            recorder: None,
+            status: Arc::new(SideStatus::default()),
+            error: None,
+        })
+    }
+
+    /// Takes this tick's messages; returns the watchdog bits that zero this tick's output.
+    fn begin(&mut self, tick: &Tick) -> Result<u32> {
+        self.inbox.clear();
+        self.outbox.clear();
+        self.link.receive(tick.t, &mut self.inbox)?;
+        if !self.inbox.is_empty() {
+            self.last_receive = Some(tick.t);
+        }
+        let mut zero = tick.watchdog;
+        if silent(tick.t, self.last_receive, self.channel_timeout) {
+            zero |= Events::CHANNEL_SILENT;
+        }
+        Ok(zero)
+    }
+
+    /// Sends the half's messages, publishes the status and records the tick.
+    fn end(&mut self, t: f64, position: Vec3, force: Vec3, record: &TickRecord) -> Result<()> {
+        for msg in &self.outbox {
+            self.link.send(t, msg)?;
+        }
+        let link = self.link.stats();
+        self.status
+            .publish(position, force, &link, Events(record.safety).zeroed());
+        if let Some(r) = &mut self.recorder {
+            r.push(record);
+        }
+        Ok(())
+    }
+
+    /// Keeps an error of the tick; says whether the loop must stop.
+    fn fail(&mut self, e: Error) -> TickControl {
+        self.status.device_errors.fetch_add(1, Ordering::Relaxed);
+        let stop = fatal(&e);
+        self.error = Some(e);
+        if stop {
+            TickControl::Stop
+        } else {
+            TickControl::Continue
+        }
+    }
+}
+
+/// The master side: a master device (and optionally a cutaneous display, or the master's own
+/// cutaneous role), a master half, a link, the safety layer.
+pub struct MasterSide {
+    master: Box<dyn Device>,
+    cutaneous: Option<Box<dyn Device>>,
+    use_own_cutaneous: bool,
+    pipeline: Box<dyn MasterHalf>,
+    config: MasterSideConfig,
+    force_safety: ForceSafety,
+    fingertip_safety: ForceSafety,
+    command: MasterCommand,
+    fingertip: CutaneousCommand,
+    wire: Wire,
+}
+
 impl std::fmt::Debug for MasterSide {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("MasterSide")
             .field("master", &self.master.info().id)
             .finish()
+    }
+}
+
+/// The fingertip force limits of a display with this maximum force.
+fn fingertip_limits(max_force: f64, max_force_rate: f64) -> ForceLimits {
+    ForceLimits {
+        max_force,
+        max_force_rate,
+        max_velocity: f64::INFINITY,
     }
 }
 
@@ -170,36 +245,26 @@ impl MasterSide {
         config: MasterSideConfig,
     ) -> Result<MasterSide> {
         crate::device::master_of(master.as_mut())?;
-        if !(config.channel_timeout.is_finite() && config.channel_timeout > 0.0) {
-            return Err(Error::invalid("channel timeout must be finite and > 0 s"));
-        }
+        let wire = Wire::new(link, config.channel_timeout)?;
         let limits = master.info().limits;
         let use_own_cutaneous = master.as_cutaneous().is_some();
-        let fingertip_limits = ForceLimits {
-            max_force: limits.max_fingertip_force,
-            max_force_rate: config.max_force_rate,
-            max_velocity: f64::INFINITY,
-        };
         Ok(MasterSide {
             force_safety: ForceSafety::new(ForceLimits::from_device(
                 &limits,
                 config.max_force_rate,
             )),
-            fingertip_safety: ForceSafety::new(fingertip_limits),
+            fingertip_safety: ForceSafety::new(fingertip_limits(
+                limits.max_fingertip_force,
+                config.max_force_rate,
+            )),
             master,
             cutaneous: None,
             use_own_cutaneous,
             pipeline,
-            link,
             config,
             command: MasterCommand::SAFE,
             fingertip: CutaneousCommand::SAFE,
-            inbox: Inbox::new(),
-            outbox: Outbox::new(),
-            last_receive: None,
-            recorder: None,
-            status: Arc::new(SideStatus::default()),
-            error: None,
+            wire,
         })
     }
 
@@ -207,11 +272,7 @@ impl MasterSide {
     pub fn with_cutaneous(mut self, mut device: Box<dyn Device>) -> Result<Self> {
         crate::device::cutaneous_of(device.as_mut())?;
         let max = device.info().limits.max_fingertip_force;
-        self.fingertip_safety = ForceSafety::new(ForceLimits {
-            max_force: max,
-            max_force_rate: self.config.max_force_rate,
-            max_velocity: f64::INFINITY,
-        });
+        self.fingertip_safety = ForceSafety::new(fingertip_limits(max, self.config.max_force_rate));
         self.cutaneous = Some(device);
         self.use_own_cutaneous = false;
         Ok(self)
@@ -219,23 +280,23 @@ impl MasterSide {
 
     /// Records every tick through `producer`.
     pub fn with_recorder(mut self, producer: RecordProducer) -> Self {
-        self.recorder = Some(producer);
+        self.wire.recorder = Some(producer);
         self
     }
 
     /// The live status, shareable with another thread.
     pub fn status(&self) -> Arc<SideStatus> {
-        self.status.clone()
+        self.wire.status.clone()
     }
 
     /// The link's counters.
     pub fn link_stats(&self) -> LinkStats {
-        self.link.stats()
+        self.wire.link.stats()
     }
 
     /// The error that ended the loop, if one did.
     pub fn error(&self) -> Option<&Error> {
-        self.error.as_ref()
+        self.wire.error.as_ref()
     }
 
     /// Gives the devices back (stopped by the loop's end).
@@ -250,26 +311,14 @@ impl MasterSide {
         } else {
             self.cutaneous.as_mut()
         };
-        match dev {
-            Some(d) => match d.as_cutaneous() {
-                Some(c) => c.exchange(Some(&cmd)).map(Some),
-                None => Ok(None),
-            },
+        match dev.and_then(|d| d.as_cutaneous()) {
+            Some(c) => c.exchange(Some(&cmd)).map(Some),
             None => Ok(None),
         }
     }
 
     fn step(&mut self, tick: &Tick) -> Result<()> {
-        self.inbox.clear();
-        self.outbox.clear();
-        self.link.receive(tick.t, &mut self.inbox)?;
-        if !self.inbox.is_empty() {
-            self.last_receive = Some(tick.t);
-        }
-        let mut zero = tick.watchdog;
-        if silent(tick.t, self.last_receive, self.config.channel_timeout) {
-            zero |= Events::CHANNEL_SILENT;
-        }
+        let zero = self.wire.begin(tick)?;
         if zero != 0 {
             self.command = MasterCommand::SAFE;
             self.fingertip = CutaneousCommand::SAFE;
@@ -287,8 +336,8 @@ impl MasterSide {
             dt: tick.dt,
             master: &state,
             cutaneous: cut.as_ref(),
-            inbox: &self.inbox,
-            outbox: &mut self.outbox,
+            inbox: &self.wire.inbox,
+            outbox: &mut self.wire.outbox,
             force: Vec3::ZERO,
             fingertip_force: Vec3::ZERO,
             aux: [0.0; 4],
@@ -303,32 +352,23 @@ impl MasterSide {
                 .filter(fingertip_desired, Vec3::ZERO, tick.dt, zero);
         self.command = MasterCommand { force };
         self.fingertip = CutaneousCommand { force: fingertip };
-        for msg in &self.outbox {
-            self.link.send(tick.t, msg)?;
-        }
-        let events = Events(ev.0 | ev2.0);
-        let link = self.link.stats();
-        self.status
-            .publish(state.position, state.force, &link, events.zeroed());
-        if let Some(r) = &mut self.recorder {
-            r.push(&TickRecord {
-                side: Side::Master,
-                tick: tick.index,
-                t: tick.t,
-                position: state.position,
-                velocity: state.velocity,
-                force_desired: desired,
-                force_applied: force,
-                force_measured: state.force,
-                fingertip_force: fingertip,
-                setpoint: Vec3::ZERO,
-                aux,
-                safety: events.0,
-                period_error: tick.lateness,
-                compute_time: 0.0,
-            });
-        }
-        Ok(())
+        let record = TickRecord {
+            side: Side::Master,
+            tick: tick.index,
+            t: tick.t,
+            position: state.position,
+            velocity: state.velocity,
+            force_desired: desired,
+            force_applied: force,
+            force_measured: state.force,
+            fingertip_force: fingertip,
+            setpoint: Vec3::ZERO,
+            aux,
+            safety: ev.0 | ev2.0,
+            period_error: tick.lateness,
+            compute_time: 0.0,
+        };
+        self.wire.end(tick.t, state.position, state.force, &record)
     }
 }
 
@@ -337,16 +377,9 @@ impl ServoTask for MasterSide {
         match self.step(tick) {
             Ok(()) => TickControl::Continue,
             Err(e) => {
-                self.status.device_errors.fetch_add(1, Ordering::Relaxed);
                 self.command = MasterCommand::SAFE;
                 self.fingertip = CutaneousCommand::SAFE;
-                let stop = fatal(&e);
-                self.error = Some(e);
-                if stop {
-                    TickControl::Stop
-                } else {
-                    TickControl::Continue
-                }
+                self.wire.fail(e)
             }
         }
     }
@@ -383,16 +416,9 @@ impl Default for SlaveSideConfig {
 pub struct SlaveSide {
     slave: Box<dyn Device>,
     pipeline: Box<dyn SlaveHalf>,
-    link: Box<dyn Link>,
-    config: SlaveSideConfig,
     safety: SetpointSafety,
     command: SlaveCommand,
-    inbox: Inbox,
-    outbox: Outbox,
-    last_receive: Option<f64>,
-    recorder: Option<RecordProducer>,
-    status: Arc<SideStatus>,
-    error: Option<Error>,
+    wire: Wire,
 }
 
 impl std::fmt::Debug for SlaveSide {
@@ -412,9 +438,7 @@ impl SlaveSide {
         config: SlaveSideConfig,
     ) -> Result<SlaveSide> {
         crate::device::slave_of(slave.as_mut())?;
-        if !(config.channel_timeout.is_finite() && config.channel_timeout > 0.0) {
-            return Err(Error::invalid("channel timeout must be finite and > 0 s"));
-        }
+        let wire = Wire::new(link, config.channel_timeout)?;
         let l = slave.info().limits;
         Ok(SlaveSide {
             safety: SetpointSafety::new(SetpointLimits {
@@ -424,37 +448,30 @@ impl SlaveSide {
             }),
             slave,
             pipeline,
-            link,
-            config,
             command: SlaveCommand::Hold,
-            inbox: Inbox::new(),
-            outbox: Outbox::new(),
-            last_receive: None,
-            recorder: None,
-            status: Arc::new(SideStatus::default()),
-            error: None,
+            wire,
         })
     }
 
     /// Records every tick through `producer`.
     pub fn with_recorder(mut self, producer: RecordProducer) -> Self {
-        self.recorder = Some(producer);
+        self.wire.recorder = Some(producer);
         self
     }
 
     /// The live status, shareable with another thread.
     pub fn status(&self) -> Arc<SideStatus> {
-        self.status.clone()
+        self.wire.status.clone()
     }
 
     /// The link's counters.
     pub fn link_stats(&self) -> LinkStats {
-        self.link.stats()
+        self.wire.link.stats()
     }
 
     /// The error that ended the loop, if one did.
     pub fn error(&self) -> Option<&Error> {
-        self.error.as_ref()
+        self.wire.error.as_ref()
     }
 
     /// Gives the device back.
@@ -463,16 +480,7 @@ impl SlaveSide {
     }
 
     fn step(&mut self, tick: &Tick) -> Result<()> {
-        self.inbox.clear();
-        self.outbox.clear();
-        self.link.receive(tick.t, &mut self.inbox)?;
-        if !self.inbox.is_empty() {
-            self.last_receive = Some(tick.t);
-        }
-        let mut zero = tick.watchdog;
-        if silent(tick.t, self.last_receive, self.config.channel_timeout) {
-            zero |= Events::CHANNEL_SILENT;
-        }
+        let zero = self.wire.begin(tick)?;
         if zero != 0 {
             self.command = SlaveCommand::Hold;
         }
@@ -486,8 +494,8 @@ impl SlaveSide {
             dt: tick.dt,
             slave: &state,
             applied: command,
-            inbox: &self.inbox,
-            outbox: &mut self.outbox,
+            inbox: &self.wire.inbox,
+            outbox: &mut self.wire.outbox,
             command: SlaveCommand::Hold,
             aux: [0.0; 4],
         };
@@ -495,40 +503,33 @@ impl SlaveSide {
         let (desired, aux) = (ctx.command, ctx.aux);
         let (command, events) = self.safety.filter(desired, state.position, tick.dt, zero);
         self.command = command;
-        for msg in &self.outbox {
-            self.link.send(tick.t, msg)?;
-        }
-        let link = self.link.stats();
-        self.status
-            .publish(state.position, state.contact_force, &link, events.zeroed());
-        if let Some(r) = &mut self.recorder {
-            let (force_desired, setpoint) = match desired {
-                SlaveCommand::Force(f) => (f, Vec3::ZERO),
-                SlaveCommand::Position { position, .. } => (Vec3::ZERO, position),
-                SlaveCommand::Hold => (Vec3::ZERO, state.position),
-            };
-            let force_applied = match command {
-                SlaveCommand::Force(f) => f,
-                _ => Vec3::ZERO,
-            };
-            r.push(&TickRecord {
-                side: Side::Slave,
-                tick: tick.index,
-                t: tick.t,
-                position: state.position,
-                velocity: state.velocity,
-                force_desired,
-                force_applied,
-                force_measured: state.contact_force,
-                fingertip_force: Vec3::ZERO,
-                setpoint,
-                aux,
-                safety: events.0,
-                period_error: tick.lateness,
-                compute_time: 0.0,
-            });
-        }
-        Ok(())
+        let (force_desired, setpoint) = match desired {
+            SlaveCommand::Force(f) => (f, Vec3::ZERO),
+            SlaveCommand::Position { position, .. } => (Vec3::ZERO, position),
+            SlaveCommand::Hold => (Vec3::ZERO, state.position),
+        };
+        let force_applied = match command {
+            SlaveCommand::Force(f) => f,
+            _ => Vec3::ZERO,
+        };
+        let record = TickRecord {
+            side: Side::Slave,
+            tick: tick.index,
+            t: tick.t,
+            position: state.position,
+            velocity: state.velocity,
+            force_desired,
+            force_applied,
+            force_measured: state.contact_force,
+            fingertip_force: Vec3::ZERO,
+            setpoint,
+            aux,
+            safety: events.0,
+            period_error: tick.lateness,
+            compute_time: 0.0,
+        };
+        self.wire
+            .end(tick.t, state.position, state.contact_force, &record)
     }
 }
 
@@ -537,15 +538,8 @@ impl ServoTask for SlaveSide {
         match self.step(tick) {
             Ok(()) => TickControl::Continue,
             Err(e) => {
-                self.status.device_errors.fetch_add(1, Ordering::Relaxed);
                 self.command = SlaveCommand::Hold;
-                let stop = fatal(&e);
-                self.error = Some(e);
-                if stop {
-                    TickControl::Stop
-                } else {
-                    TickControl::Continue
-                }
+                self.wire.fail(e)
             }
         }
     }

@@ -50,6 +50,8 @@ pub use models::{
 
 /// Bit of `Message::Model::kind` set while the slave has a latched contact point; the low byte is
 /// [`ModelKind::id`].
+///
+/// cbindgen:ignore
 pub const MODEL_IN_CONTACT: u32 = 0x100;
 
 /// The slave half of the predictive pipeline, estimating model `M`.
