@@ -14,6 +14,8 @@ use haptix::channel::{DelayLine, DelayLineConfig, Inbox, Link, Message, UdpLink}
 use haptix::device::{Device, MasterCommand, master_of};
 use haptix::plugin::{LoadedPlugin, Plugin};
 use haptix::render::direct::{DirectMaster, DirectSlave};
+use haptix::render::passivity::{Feedback, Layer, PassivityConfig, TdpaConfig};
+use haptix::render::{MasterHalf, SlaveHalf};
 use haptix::servo::{
     Histogram, MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick,
 };
@@ -98,9 +100,22 @@ struct System {
 
 impl System {
     fn new() -> System {
+        Self::with(
+            "master",
+            Box::new(DirectMaster::new(FrameMap::IDENTITY)),
+            Box::new(DirectSlave::new(FrameMap::IDENTITY)),
+        )
+    }
+
+    /// A system running these pipeline halves; `master_id` "master-fingertip" adds a fingertip display.
+    fn with(
+        master_id: &str,
+        master_half: Box<dyn MasterHalf>,
+        slave_half: Box<dyn SlaveHalf>,
+    ) -> System {
         let master = started(
             haptix_sim::SimPlugin
-                .open("master", MASTER_CONFIG)
+                .open(master_id, MASTER_CONFIG)
                 .expect("open"),
         );
         let slave = started(
@@ -111,14 +126,14 @@ impl System {
         let (m_end, s_end) = DelayLine::pair(DelayLineConfig::constant(0.02)).expect("delay line");
         let master = MasterSide::new(
             master,
-            Box::new(DirectMaster::new(FrameMap::IDENTITY)),
+            master_half,
             Box::new(m_end),
             MasterSideConfig::default(),
         )
         .expect("master side");
         let slave = SlaveSide::new(
             slave,
-            Box::new(DirectSlave::new(FrameMap::IDENTITY)),
+            slave_half,
             Box::new(s_end),
             SlaveSideConfig::default(),
         )
@@ -157,6 +172,27 @@ fn tick(c: &mut Criterion) {
         system.master.error(),
         system.slave.error()
     );
+    // The two-layer passivity pipeline with the cutaneous split (KC), and with TDPA instead.
+    for (name, layer) in [
+        ("tick/passivity_kc_master_slave", Layer::TwoLayer),
+        (
+            "tick/tdpa_kc_master_slave",
+            Layer::Tdpa(TdpaConfig::default()),
+        ),
+    ] {
+        let cfg = PassivityConfig {
+            feedback: Feedback::KC,
+            layer,
+            ..PassivityConfig::default()
+        };
+        let (m, s) = cfg.halves().expect("halves");
+        let mut system = System::with("master-fingertip", Box::new(m), Box::new(s));
+        for _ in 0..1000 {
+            system.tick();
+        }
+        c.bench_function(name, |b| b.iter(|| system.tick()));
+        assert!(system.master.error().is_none() && system.slave.error().is_none());
+    }
 }
 
 fn servo(c: &mut Criterion) {
