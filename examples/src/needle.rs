@@ -211,7 +211,7 @@ pub fn run_trial(spec: &TrialSpec) -> Result<TrialResult> {
             entries += 1;
         }
         inside = x_n > x_sc;
-        if spec.trace_every > 0 && k as usize % spec.trace_every == 0 {
+        if spec.trace_every > 0 && (k as usize).is_multiple_of(spec.trace_every) {
             let split = m_split.read();
             let (fingertip, _) = cfg.cutaneous.map(split.tau_c);
             trace.push(TraceRow {
