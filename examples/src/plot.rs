@@ -19,7 +19,8 @@ pub const PALETTE: [RGBColor; 6] = [
 
 static FONT: Once = Once::new();
 
-fn fonts() {
+/// Registers the embedded font as "sans-serif" (once; every chart of this module does it itself).
+pub fn fonts() {
     FONT.call_once(|| {
         // The embedded font is a valid TrueType file; a failure here would be a packaging bug.
         let _ =
@@ -171,6 +172,34 @@ fn draw_bars<DB: DrawingBackend>(
             .map_err(|e| e.to_string())?;
     }
     root.present().map_err(|e| e.to_string())
+}
+
+/// The result of a drawing function: plotters' errors, boxed.
+pub type FigureResult = Result<(), Box<dyn std::error::Error>>;
+
+/// Draws one figure twice, to `dir/stem.png` and `dir/stem.svg`, with a drawing function per backend
+/// (the same generic function, instantiated twice), on a white background.
+pub fn write_png_and_svg(
+    dir: &Path,
+    stem: &str,
+    size: (u32, u32),
+    draw_svg: &dyn Fn(DrawingArea<SVGBackend<'_>, Shift>) -> FigureResult,
+    draw_png: &dyn Fn(DrawingArea<BitMapBackend<'_>, Shift>) -> FigureResult,
+) -> FigureResult {
+    fonts();
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        draw_png(root.clone())?;
+        root.present()?;
+    }
+    let root = SVGBackend::new(&svg, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    draw_svg(root.clone())?;
+    root.present()?;
+    Ok(())
 }
 
 fn both(

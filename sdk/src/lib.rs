@@ -75,4 +75,6 @@ pub mod guide {
     pub mod teleop {}
     #[doc = include_str!("../../docs/passivity.md")]
     pub mod passivity {}
+    #[doc = include_str!("../../docs/predictive.md")]
+    pub mod predictive {}
 }

@@ -285,7 +285,8 @@ fn predictive(c: &mut Criterion) {
             black_box(kv.update_mm(black_box(x), black_box(v), black_box(f)))
         })
     });
-    assert!(kv.updates() > 1000);
+    // (The counts stay 0 when a filter skips these benchmarks.)
+    assert!(kv.theta().iter().all(|v| v.is_finite()));
     c.bench_function("predictive/ewrls_update_hc", |b| {
         b.iter(|| {
             k = (k + 1) & 1023;
@@ -293,7 +294,7 @@ fn predictive(c: &mut Criterion) {
             black_box(hc.update_mm(black_box(x), black_box(v), black_box(f)))
         })
     });
-    assert!(hc.updates() > 1000 && hc.theta().iter().all(|v| v.is_finite()));
+    assert!(hc.theta().iter().all(|v| v.is_finite()));
 
     // One master tick in model mode: a parameter message in, the model rendered at the master's
     // position with the filtered velocity, the master state out.
@@ -329,11 +330,14 @@ fn predictive(c: &mut Criterion) {
             black_box(ctx.force)
         })
     });
-    assert_eq!(
-        master.mode(),
-        haptix::render::predictive::RenderMode::Model,
-        "the benchmark must render the model"
-    );
+    // (Skipped when a filter left the benchmark out and nothing ticked.)
+    if i > 0 {
+        assert_eq!(
+            master.mode(),
+            haptix::render::predictive::RenderMode::Model,
+            "the benchmark must render the model"
+        );
+    }
 }
 
 fn metrics(c: &mut Criterion) {

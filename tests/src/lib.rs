@@ -1,5 +1,7 @@
 //! Shared helpers of the integration tests: where the built plugin files and C fixtures are.
 
+pub mod alloc;
+
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 

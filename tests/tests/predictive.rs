@@ -4,9 +4,6 @@
 //! Hunt-Crossley compared by the prediction-error metric on a short trial. And the predictive halves
 //! allocate nothing per tick.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use haptix::channel::{DelayLine, DelayLineConfig};
@@ -30,44 +27,8 @@ use haptix_sim::SimDevice;
 use haptix_sim::config::{MasterConfig, SimConfig, SlaveConfig};
 use haptix_sim::palpation::{Handle, PalpationOperator, PalpationTrial};
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-fn note() {
-    if ARMED.try_with(Cell::get).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-    }
-}
-
-// SAFETY: defers every operation to the system allocator; only counts on the side.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: haptix_tests::alloc::Counting = haptix_tests::alloc::Counting;
 
 const RATE: f64 = 200.0;
 const SURFACE: f64 = -0.003;
@@ -130,12 +91,13 @@ struct Both {
 
 impl ServoTask for Both {
     fn tick(&mut self, tick: &Tick) -> TickControl {
-        ARMED.with(|a| a.set(tick.index >= self.count_from));
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
-        self.m.tick(tick);
-        self.s.tick(tick);
-        ARMED.with(|a| a.set(false));
-        self.allocations += ALLOCATIONS.load(Ordering::SeqCst) - before;
+        let (_, n) = haptix_tests::alloc::armed(|| {
+            self.m.tick(tick);
+            self.s.tick(tick);
+        });
+        if tick.index >= self.count_from {
+            self.allocations += n;
+        }
         TickControl::Continue
     }
 }

@@ -559,7 +559,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(dir) = &args.plot {
         std::fs::create_dir_all(dir)?;
-        plots::register_font()?;
         for i in 0..trials.len() {
             let of_trial: Vec<_> = kept.iter().filter(|k| k.1 == i).collect();
             let runs: Vec<plots::Series<'_>> = of_trial
@@ -601,12 +600,6 @@ mod plots {
         pub predictive: bool,
     }
 
-    pub fn register_font() -> Result<(), Box<dyn std::error::Error>> {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, ttf_noto_sans::REGULAR)
-            .map_err(|_| "the embedded font does not load")?;
-        Ok(())
-    }
-
     const COLOURS: [RGBColor; 4] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
@@ -614,31 +607,8 @@ mod plots {
         RGBColor(214, 39, 40),
     ];
 
-    type Res = Result<(), Box<dyn std::error::Error>>;
-
-    fn both(
-        dir: &Path,
-        stem: &str,
-        size: (u32, u32),
-        draw: &dyn Fn(DrawingArea<SVGBackend<'_>, Shift>) -> Res,
-        draw_png: &dyn Fn(DrawingArea<BitMapBackend<'_>, Shift>) -> Res,
-    ) -> Res {
-        let png = dir.join(format!("{stem}.png"));
-        let svg = dir.join(format!("{stem}.svg"));
-        {
-            let root = BitMapBackend::new(&png, size).into_drawing_area();
-            root.fill(&WHITE)?;
-            draw_png(root.clone())?;
-            root.present()?;
-        }
-        {
-            let root = SVGBackend::new(&svg, size).into_drawing_area();
-            root.fill(&WHITE)?;
-            draw(root.clone())?;
-            root.present()?;
-        }
-        Ok(())
-    }
+    type Res = haptix_examples::plot::FigureResult;
+    use haptix_examples::plot::write_png_and_svg as both;
 
     fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
         let (lo, hi) = values
