@@ -18,13 +18,26 @@ fn a_small_study_writes_its_table_json_and_figures() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
-    assert!(text.contains("experiment 2 (0.2 s delay each way)"), "{text}");
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("experiment 2 (0.2 s delay each way)"),
+        "{text}"
+    );
     assert!(text.contains("repeated-measures ANOVA F(2, 2)"), "{text}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["delay_s"], 0.2);
     assert_eq!(v["trials"].as_array().unwrap().len(), 6);
-    let conditions: Vec<&str> = v["conditions"].as_array().unwrap().iter().map(|c| c["condition"].as_str().unwrap()).collect();
+    let conditions: Vec<&str> = v["conditions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["condition"].as_str().unwrap())
+        .collect();
     assert_eq!(conditions, ["K", "C", "KC"]);
     for c in v["conditions"].as_array().unwrap() {
         let pen = c["penetration_mean_mm"].as_f64().unwrap();
@@ -35,18 +48,33 @@ fn a_small_study_writes_its_table_json_and_figures() {
     // With the passivity layer no trial generated energy.
     for t in v["trials"].as_array().unwrap() {
         let r = &t["result"];
-        let generated = r["work_master"].as_f64().unwrap() + r["work_slave"].as_f64().unwrap() - r["initial_energy"].as_f64().unwrap();
+        let generated = r["work_master"].as_f64().unwrap() + r["work_slave"].as_f64().unwrap()
+            - r["initial_energy"].as_f64().unwrap();
         assert!(generated < 1e-3, "{t}");
     }
-    for f in ["exp2_penetration.png", "exp2_penetration.svg", "exp2_KC_positions.png", "exp2_KC_forces.svg"] {
+    for f in [
+        "exp2_penetration.png",
+        "exp2_penetration.svg",
+        "exp2_KC_positions.png",
+        "exp2_KC_forces.svg",
+    ] {
         let p = plots.join(f);
-        assert!(std::fs::metadata(&p).map(|m| m.len() > 1000).unwrap_or(false), "{} missing or empty", p.display());
+        assert!(
+            std::fs::metadata(&p)
+                .map(|m| m.len() > 1000)
+                .unwrap_or(false),
+            "{} missing or empty",
+            p.display()
+        );
     }
 }
 
 #[test]
 fn too_small_a_study_is_a_clear_error() {
-    let out = Command::new(example_binary("needle-insertion")).args(["--subjects", "1", "--quiet"]).output().unwrap();
+    let out = Command::new(example_binary("needle-insertion"))
+        .args(["--subjects", "1", "--quiet"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("at least 2 subjects"));
 }

@@ -2,9 +2,7 @@
 //! the sim plugin *file*, through the C ABI; built-in slave against a wall; a delay line with jitter
 //! and loss; direct pipelines; the safety layer; recording of every tick) under a counting allocator.
 
-
 use haptix::FrameMap;
-use haptix_tests::alloc::armed;
 use haptix::channel::{DelayLine, DelayLineConfig};
 use haptix::plugin::{LoadedPlugin, Plugin};
 use haptix::record::{CsvSink, Recorder};
@@ -13,6 +11,7 @@ use haptix::servo::{
     MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick, TickControl,
     simulate,
 };
+use haptix_tests::alloc::armed;
 
 /// Counts allocations made by the thread that armed it; other threads (the recorder's) are free.
 #[global_allocator]

@@ -22,6 +22,7 @@ use haptix::channel::{UdpLink, UdpRole, load_key_file, write_key_file};
 use haptix::plugin::Registry;
 use haptix::record::{CsvSink, McapSink, RecordSink, Recorder};
 use haptix::render::direct::{DirectMaster, DirectSlave};
+use haptix::render::{MasterHalf, SlaveHalf};
 use haptix::servo::{
     MasterSide, MasterSideConfig, Realtime, ServoConfig, ServoLoop, SlaveSide, SlaveSideConfig,
 };
@@ -80,7 +81,7 @@ struct Common {
     /// The pre-shared key file (see `teleop keygen`). Both sides need the same one.
     #[arg(long)]
     key_file: PathBuf,
-    /// The pipeline. Direct force feedback for now.
+    /// The pipeline; both sides must run the same one.
     #[arg(long, value_enum, default_value_t = Pipeline::Direct)]
     pipeline: Pipeline,
     /// Servo rate (Hz).
@@ -116,6 +117,65 @@ struct Common {
 enum Pipeline {
     /// Direct force feedback: the master renders the delayed measured slave force.
     Direct,
+    /// The two-layer passivity pipeline (energy tanks; kinesthetic feedback; the slave is
+    /// force-driven by the transparency layer).
+    Passivity,
+    /// The spring-based adaptor baseline.
+    Spring,
+    /// Predictive: the slave estimates a Kelvin-Voigt model, the master renders it.
+    KelvinVoigt,
+    /// Predictive: the slave estimates a Hunt-Crossley model, the master renders it.
+    HuntCrossley,
+}
+
+/// Both halves of a pipeline (each process uses its own).
+fn halves(
+    p: Pipeline,
+    rate: f64,
+    map: FrameMap,
+) -> haptix::Result<(Box<dyn MasterHalf>, Box<dyn SlaveHalf>)> {
+    use haptix::render::passivity::{Feedback, PassivityConfig};
+    use haptix::render::predictive::{
+        EstimatorConfig, HuntCrossleySlave, KelvinVoigtSlave, PredictiveMaster,
+        PredictiveMasterConfig, SpringAdaptorConfig, SpringAdaptorMaster,
+    };
+    let dt = 1.0 / rate;
+    Ok(match p {
+        Pipeline::Direct => (
+            Box::new(DirectMaster::new(map)),
+            Box::new(DirectSlave::new(map)),
+        ),
+        Pipeline::Passivity => {
+            let (m, s) = PassivityConfig {
+                feedback: Feedback::K,
+                map,
+                ..Default::default()
+            }
+            .halves()?;
+            (Box::new(m), Box::new(s))
+        }
+        Pipeline::Spring => (
+            Box::new(SpringAdaptorMaster::new(
+                SpringAdaptorConfig::default(),
+                dt,
+            )?),
+            Box::new(DirectSlave::new(map)),
+        ),
+        Pipeline::KelvinVoigt => (
+            Box::new(PredictiveMaster::new(
+                PredictiveMasterConfig::default(),
+                dt,
+            )?),
+            Box::new(KelvinVoigtSlave::new(map, EstimatorConfig::default(), dt)?),
+        ),
+        Pipeline::HuntCrossley => (
+            Box::new(PredictiveMaster::new(
+                PredictiveMasterConfig::default(),
+                dt,
+            )?),
+            Box::new(HuntCrossleySlave::new(map, EstimatorConfig::default(), dt)?),
+        ),
+    })
 }
 
 fn sink(path: &std::path::Path) -> haptix::Result<Box<dyn RecordSink>> {
@@ -205,9 +265,10 @@ fn run(
     match role {
         "master" => {
             let dev = open_device(common, "master", MASTER_DEFAULT)?;
+            let (half, _) = halves(common.pipeline, common.rate, map)?;
             let mut side = MasterSide::new(
                 dev,
-                Box::new(DirectMaster::new(map)),
+                half,
                 link_shared,
                 MasterSideConfig {
                     channel_timeout: common.channel_timeout,
@@ -233,9 +294,10 @@ fn run(
         }
         _ => {
             let dev = open_device(common, "slave", SLAVE_DEFAULT)?;
+            let (_, half) = halves(common.pipeline, common.rate, map)?;
             let mut side = SlaveSide::new(
                 dev,
-                Box::new(DirectSlave::new(map)),
+                half,
                 link_shared,
                 SlaveSideConfig {
                     channel_timeout: common.channel_timeout,
