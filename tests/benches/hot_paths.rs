@@ -15,6 +15,10 @@ use haptix::device::{Device, MasterCommand, master_of};
 use haptix::plugin::{LoadedPlugin, Plugin};
 use haptix::render::direct::{DirectMaster, DirectSlave};
 use haptix::render::passivity::{Feedback, Layer, PassivityConfig, TdpaConfig};
+use haptix::render::predictive::{
+    EstimatorConfig, HuntCrossleySlave, KelvinVoigtSlave, PredictiveMaster, PredictiveMasterConfig,
+    SpringAdaptorConfig, SpringAdaptorMaster,
+};
 use haptix::render::{MasterHalf, SlaveHalf};
 use haptix::servo::{
     Histogram, MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick,
@@ -187,6 +191,34 @@ fn tick(c: &mut Criterion) {
         };
         let (m, s) = cfg.halves().expect("halves");
         let mut system = System::with("master-fingertip", Box::new(m), Box::new(s));
+        for _ in 0..1000 {
+            system.tick();
+        }
+        c.bench_function(name, |b| b.iter(|| system.tick()));
+        assert!(system.master.error().is_none() && system.slave.error().is_none());
+    }
+    // The predictive pipelines and the spring-adaptor baseline, master + slave.
+    let dt = DT;
+    let map = FrameMap::IDENTITY;
+    let predictive: [(&str, Box<dyn MasterHalf>, Box<dyn SlaveHalf>); 3] = [
+        (
+            "tick/spring_adaptor_master_slave",
+            Box::new(SpringAdaptorMaster::new(SpringAdaptorConfig::default(), dt).expect("spring")),
+            Box::new(DirectSlave::new(map)),
+        ),
+        (
+            "tick/kelvin_voigt_master_slave",
+            Box::new(PredictiveMaster::new(PredictiveMasterConfig::default(), dt).expect("master")),
+            Box::new(KelvinVoigtSlave::new(map, EstimatorConfig::default(), dt).expect("slave")),
+        ),
+        (
+            "tick/hunt_crossley_master_slave",
+            Box::new(PredictiveMaster::new(PredictiveMasterConfig::default(), dt).expect("master")),
+            Box::new(HuntCrossleySlave::new(map, EstimatorConfig::default(), dt).expect("slave")),
+        ),
+    ];
+    for (name, m, s) in predictive {
+        let mut system = System::with("master", m, s);
         for _ in 0..1000 {
             system.tick();
         }
