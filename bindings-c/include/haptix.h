@@ -28,6 +28,33 @@ struct haptix_device;
 // Patch version of libhaptix.
 #define HAPTIX_VERSION_PATCH 0
 
+// Kinesthetic feedback only.
+#define HAPTIX_FEEDBACK_K 0
+
+// Cutaneous feedback only.
+#define HAPTIX_FEEDBACK_C 1
+
+// Kinesthetic and cutaneous feedback (the passivity layer's cut goes to the fingertip).
+#define HAPTIX_FEEDBACK_KC 2
+
+// Passivity layer: energy tanks with the scaling law (the default).
+#define HAPTIX_LAYER_TWO_LAYER 0
+
+// Passivity layer: TDPA observers with a damping controller.
+#define HAPTIX_LAYER_TDPA 1
+
+// No passivity layer (shows what the layer prevents; never for a real device).
+#define HAPTIX_LAYER_BYPASS 2
+
+// The callback asks for another tick.
+#define HAPTIX_TICK_CONTINUE 0
+
+// The callback asks the loop to end after this tick (any value but `HAPTIX_TICK_CONTINUE` does).
+#define HAPTIX_TICK_STOP 1
+
+// `haptix_tick.watchdog` bit: this tick started later than the watchdog bound (or after a stall).
+#define HAPTIX_WATCHDOG_LATE_TICK 16
+
 // The ABI major version: a plugin of another major is refused.
 #define HAPTIX_ABI_VERSION_MAJOR 1
 
@@ -82,6 +109,30 @@ struct haptix_device;
 // Slave command mode: apply `force`.
 #define HAPTIX_SLAVE_FORCE 2
 
+// Below this magnitude a simulated or filtered quantity is zero.
+//
+// States that decay geometrically toward zero (a filter fed zeros, a damped integrator at rest)
+// reach subnormal numbers after a few thousand ticks, and on x86 every operation on a subnormal
+// costs about a hundred cycles: a tick of the predictive pipeline on the sim devices became six
+// times slower after 20 s. Integrators and filters flush below this.
+#define TINY 1e-200
+
+// A device opened by the host (`haptix_registry_open`). Opaque; freed by `haptix_device_free`.
+// (`haptix_device` is the other side of the ABI: the struct a plugin hands to the host.)
+//
+// Use a device from one thread at a time: `[main]` calls from the thread that owns it, `[servo]`
+// calls (`haptix_*_exchange`) from the servo callback while it runs, never both at once.
+typedef struct haptix_host_device haptix_host_device;
+
+// The plugins haptix knows: the built-in sim plugin and the plugin files found by discovery (or
+// loaded with `haptix_registry_load_file`). Opaque; created by `haptix_registry_new`, freed by
+// `haptix_registry_free`. Use from one thread at a time.
+typedef struct haptix_registry haptix_registry;
+
+// A running servo loop. Opaque; created by `haptix_servo_new`, ended and freed by
+// `haptix_servo_stop_free`.
+typedef struct haptix_servo haptix_servo;
+
 // A status code: `HAPTIX_STATUS_OK` (0) or one of the `HAPTIX_STATUS_*` errors.
 typedef uint32_t haptix_status;
 
@@ -94,14 +145,6 @@ typedef struct haptix_vec3 {
   // z component.
   double z;
 } haptix_vec3;
-
-// An ABI version: major must match, minor may be older than the host's.
-typedef struct haptix_abi_version {
-  // Incompatible changes.
-  uint32_t major;
-  // Compatible additions.
-  uint32_t minor;
-} haptix_abi_version;
 
 // Physical limits of a device (SI).
 typedef struct haptix_limits {
@@ -116,17 +159,6 @@ typedef struct haptix_limits {
   // Workspace corner with the largest coordinates (m).
   struct haptix_vec3 workspace_max;
 } haptix_limits;
-
-// One device a plugin can open, as listed by `enumerate`. Strings are owned by the plugin and stay
-// valid until its next `enumerate` or `deinit`.
-typedef struct haptix_device_desc {
-  // The id to pass to `open`.
-  const char *id;
-  // A human-readable name.
-  const char *name;
-  // `HAPTIX_ROLE_*` bits.
-  uint32_t roles;
-} haptix_device_desc;
 
 // What a device is. The caller sets `struct_size` to `sizeof(haptix_device_info)`; strings are owned
 // by the plugin and stay valid until the device is closed.
@@ -212,6 +244,143 @@ typedef struct haptix_cutaneous_state {
   // The force being rendered toward after the device's limits (N).
   struct haptix_vec3 target;
 } haptix_cutaneous_state;
+
+// One needle-insertion trial. Fill it with `haptix_needle_config_default`, then change fields.
+typedef struct haptix_needle_config {
+  // `sizeof(haptix_needle_config)`, set by `haptix_needle_config_default`.
+  uint32_t struct_size;
+  // `HAPTIX_FEEDBACK_K`, `_C` or `_KC` (default KC).
+  uint32_t feedback;
+  // `HAPTIX_LAYER_TWO_LAYER` (default), `_TDPA` or `_BYPASS`.
+  uint32_t layer;
+  // One-way channel delay (s), >= 0. Default 0.2.
+  double delay;
+  // Servo rate (Hz). Default 1000.
+  double rate_hz;
+  // Simulated time after which a trial that has not ended is stopped (s). Default 30.
+  double max_time;
+  // The simulated operator's insertion speed (m/s). Default 0.010.
+  double speed;
+  // The operator's reaction delay (s). Default 0.15.
+  double reaction_delay;
+  // Weight of the cutaneous percept. Default 0.6.
+  double cutaneous_gain;
+  // The operator's stop threshold on the percept (N). Default 0.75.
+  double threshold;
+} haptix_needle_config;
+
+// What a needle trial gave.
+typedef struct haptix_needle_result {
+  // Deepest penetration of the needle past the stiff constraint (m).
+  double peak_penetration;
+  // When the operator ended the trial, or `max_time` (s).
+  double completion_time;
+  // When the operator's percept first crossed the threshold (s), or -1 if never.
+  double stopped_at;
+  // Energy the teleoperator put into the operator and the tissue beyond what its tanks held (J):
+  // positive means the loop generated energy.
+  double energy_generated;
+  // Work done by the master device (J).
+  double work_master;
+  // Work done by the slave actuator (J).
+  double work_slave;
+  // Energy the two tanks started with (J).
+  double initial_energy;
+  // Ticks run.
+  uint64_t ticks;
+  // Times the needle punctured the tissue surface.
+  uint64_t punctures;
+  // Times the needle entered the region past the constraint.
+  uint64_t constraint_entries;
+  // 1 when the operator ended the trial, 0 when `max_time` did.
+  uint32_t ended_by_operator;
+} haptix_needle_result;
+
+// How a servo loop runs. Fill it with `haptix_servo_config_default`, then change fields.
+typedef struct haptix_servo_config {
+  // `sizeof(haptix_servo_config)`, set by `haptix_servo_config_default`.
+  uint32_t struct_size;
+  // `SCHED_FIFO` priority 1..=99 where permitted (root or `CAP_SYS_NICE`; normal scheduling where
+  // not), or 0 for normal scheduling. Default 80.
+  uint32_t realtime_priority;
+  // Pin the servo thread to this CPU where permitted, or -1 (default) for no pinning.
+  int32_t cpu;
+  // Tick rate (Hz), in (0, 100000]. Default 1000.
+  double rate_hz;
+  // A tick starting later than this past its deadline trips the watchdog (s); 0 (default) for 5
+  // periods.
+  double watchdog_late;
+} haptix_servo_config;
+
+// One tick, as the callback sees it.
+typedef struct haptix_tick {
+  // Tick number (skipped deadlines are skipped numbers).
+  uint64_t index;
+  // Scheduled time of the tick since the loop started (s).
+  double t;
+  // Nominal period (s).
+  double dt;
+  // How late the tick started against its deadline (s).
+  double lateness;
+  // `HAPTIX_WATCHDOG_LATE_TICK` when the watchdog tripped for this tick, else 0: zero forces then.
+  uint32_t watchdog;
+} haptix_tick;
+
+// The per-tick callback: runs on the servo thread once per tick with the user pointer given to
+// `haptix_servo_new` and the tick; returns `HAPTIX_TICK_CONTINUE` or `HAPTIX_TICK_STOP`. `[servo]`:
+// it must not block, allocate, or let a C++ exception escape (the C++ wrapper catches them).
+typedef uint32_t (*haptix_servo_tick_fn)(void *user, const struct haptix_tick *tick);
+
+// Percentiles of one timing quantity (s).
+typedef struct haptix_summary {
+  // Number of values.
+  uint64_t count;
+  // Mean (s).
+  double mean;
+  // Median (s).
+  double p50;
+  // 99th percentile (s).
+  double p99;
+  // 99.9th percentile (s).
+  double p999;
+  // Largest value (s), exact.
+  double max;
+} haptix_summary;
+
+// Live statistics of a servo loop.
+typedef struct haptix_servo_stats {
+  // Ticks run.
+  uint64_t ticks;
+  // Times the loop fell more than a period behind and skipped deadlines.
+  uint64_t overruns;
+  // Ticks that tripped the watchdog.
+  uint64_t watchdog_trips;
+  // |actual period - nominal period| (s).
+  struct haptix_summary period_error;
+  // Start of each tick after its deadline (s).
+  struct haptix_summary lateness;
+  // Time spent in the callback (s).
+  struct haptix_summary compute;
+} haptix_servo_stats;
+
+// An ABI version: major must match, minor may be older than the host's.
+typedef struct haptix_abi_version {
+  // Incompatible changes.
+  uint32_t major;
+  // Compatible additions.
+  uint32_t minor;
+} haptix_abi_version;
+
+// One device a plugin can open, as listed by `enumerate`. Strings are owned by the plugin and stay
+// valid until its next `enumerate` or `deinit`.
+typedef struct haptix_device_desc {
+  // The id to pass to `open`.
+  const char *id;
+  // A human-readable name.
+  const char *name;
+  // `HAPTIX_ROLE_*` bits.
+  uint32_t roles;
+} haptix_device_desc;
 
 // The master role: one exchange per tick.
 typedef struct haptix_master_vtable {
@@ -375,6 +544,307 @@ const char *haptix_version(void);
 // `[any]` A static, NUL-terminated description of a status code. Never NULL; unknown codes give
 // "unknown status".
 const char *haptix_status_describe(haptix_status status);
+
+// `[any]` The message of the last failed call on this thread (every `haptix_*` function that
+// returns an error records one, naming what failed), with the `(buf, len, out_len)` convention of
+// `haptix_registry_plugin_name`; `""` when none failed yet. Errors of device calls are also kept on
+// the device (`haptix_device_last_error`), readable from another thread.
+//
+// # Safety
+// `buf` is NULL or valid for `len` bytes of writes; `out_len` is NULL or valid for a write.
+haptix_status haptix_last_error(char *buf, size_t len, size_t *out_len);
+
+// `[main]` Stops the device if it runs (zero output), closes it and frees it. Takes ownership:
+// `device` is invalid afterwards, whatever happens. NULL is a no-op.
+//
+// # Safety
+// `device` is NULL or a device from `haptix_registry_open` not yet freed, and no servo callback uses
+// it any more.
+void haptix_device_free(struct haptix_host_device *device);
+
+// `[main]` What the device is. The caller sets `out->struct_size = sizeof(haptix_device_info)`; the
+// strings in `*out` belong to the device and stay valid until `haptix_device_free`.
+//
+// # Safety
+// `device` is NULL or live; `out` is NULL or valid for reads and writes of `out->struct_size` bytes.
+haptix_status haptix_device_get_info(struct haptix_host_device *device,
+                                     struct haptix_device_info *out);
+
+// `[any]` `HAPTIX_DEVICE_IDLE`, `HAPTIX_DEVICE_RUNNING` or `HAPTIX_DEVICE_FAULTED`, to `*out`.
+//
+// # Safety
+// `device` is NULL or live; `out` is NULL or valid for a write.
+haptix_status haptix_device_status(struct haptix_host_device *device, uint32_t *out);
+
+// `[main]` Enables output for a servo loop at `servo_rate_hz` (the sim devices advance their
+// simulated time by `1 / servo_rate_hz` per exchange). Forces stay zero until the first command.
+// Starting a faulted device clears the fault.
+//
+// # Safety
+// `device` is NULL or live.
+haptix_status haptix_device_start(struct haptix_host_device *device, double servo_rate_hz);
+
+// `[main]` Zeroes output and puts the device in its safe state. A device that is not started
+// (never started, or stopped already) gives `HAPTIX_STATUS_NOT_STARTED` and is left as it is.
+//
+// # Safety
+// `device` is NULL or live.
+haptix_status haptix_device_stop(struct haptix_host_device *device);
+
+// `[any]` The device's last error message (of its last failed call), `(buf, len, out_len)` as
+// `haptix_registry_plugin_name`; `""` when none failed yet. Not concurrently with another call on
+// the same device.
+//
+// # Safety
+// `device` is NULL or live; `buf` is NULL or valid for `len` bytes; `out_len` is NULL or valid.
+haptix_status haptix_device_last_error(const struct haptix_host_device *device,
+                                       char *buf,
+                                       size_t len,
+                                       size_t *out_len);
+
+// `[servo]` One tick of a master: applies `command` (NULL: keep the last command) and writes the
+// state read at the same instant to `*out`. `HAPTIX_STATUS_UNSUPPORTED` on a device without the master
+// role, `HAPTIX_STATUS_NOT_STARTED` before `haptix_device_start`, `HAPTIX_STATUS_NOT_FINITE` (command
+// refused, output zeroed) for NaN or infinity. No allocation on success.
+//
+// # Safety
+// `device` is NULL or live; `command` is NULL or valid for a read; `out` is NULL or valid.
+haptix_status haptix_master_exchange(struct haptix_host_device *device,
+                                     const struct haptix_master_command *command,
+                                     struct haptix_master_state *out);
+
+// `[servo]` One tick of a slave: applies `command` (NULL: keep the last command; `mode` one of
+// `HAPTIX_SLAVE_*`, anything else gives `HAPTIX_STATUS_INVALID_ARGUMENT`) and writes the state to
+// `*out`. Statuses as `haptix_master_exchange`.
+//
+// # Safety
+// As `haptix_master_exchange`.
+haptix_status haptix_slave_exchange(struct haptix_host_device *device,
+                                    const struct haptix_slave_command *command,
+                                    struct haptix_slave_state *out);
+
+// `[servo]` One tick of a cutaneous display: applies `command` (NULL: keep the last) and writes the
+// state to `*out`. Statuses as `haptix_master_exchange`.
+//
+// # Safety
+// As `haptix_master_exchange`.
+haptix_status haptix_cutaneous_exchange(struct haptix_host_device *device,
+                                        const struct haptix_cutaneous_command *command,
+                                        struct haptix_cutaneous_state *out);
+
+// `[any]` Writes experiment 2's defaults to `*out`: KC feedback, two-layer passivity, 0.2 s delay each
+// way, 1 kHz, at most 30 s, a subject inserting at 10 mm/s.
+//
+// # Safety
+// `out` is NULL or valid for a write.
+haptix_status haptix_needle_config_default(struct haptix_needle_config *out);
+
+// `[main]` Runs one needle-insertion trial on the calling thread in simulated time (as fast as it
+// computes: about 30 000 ticks per simulated 30 s) and writes the result to `*out`. Errors:
+// `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration (message in `haptix_last_error`).
+//
+// # Safety
+// `cfg` is NULL or valid for a read; `out` is NULL or valid for a write.
+haptix_status haptix_needle_run(const struct haptix_needle_config *cfg,
+                                struct haptix_needle_result *out);
+
+// `[main]` Creates a registry with the built-in sim plugin (`"sim"`) registered and every plugin file
+// on the search path loaded: the folders and files in `HAPTIX_PLUGIN_PATH` (colon-separated), the
+// executable's folder, then `/usr/local/lib/haptix/plugins` and `/usr/lib/haptix/plugins`. Files that
+// are refused are listed by `haptix_registry_refused_*`; discovery itself never fails.
+// Writes the new registry to `*out`; free it with `haptix_registry_free`.
+//
+// # Safety
+// `out` is NULL or valid for a write.
+haptix_status haptix_registry_new(struct haptix_registry **out);
+
+// `[main]` Frees a registry. Takes ownership: `registry` is invalid afterwards. NULL is a no-op.
+// Devices opened from it stay valid (they keep their plugin file loaded) and are freed on their own.
+//
+// # Safety
+// `registry` is NULL or a registry from `haptix_registry_new` not yet freed.
+void haptix_registry_free(struct haptix_registry *registry);
+
+// `[main]` Loads one plugin file (any file name) and adds it to the registry. A refused file gives
+// `HAPTIX_STATUS_PLUGIN_REFUSED` (or the loader's status) with the reason in `haptix_last_error`.
+//
+// # Safety
+// `registry` is NULL or live; `path` is NULL or a NUL-terminated string.
+haptix_status haptix_registry_load_file(struct haptix_registry *registry, const char *path);
+
+// `[main]` The number of plugins, built-ins first, then files in discovery order.
+//
+// # Safety
+// `registry` is NULL or live; `out` is NULL or valid for a write.
+haptix_status haptix_registry_plugin_count(const struct haptix_registry *registry, size_t *out);
+
+// `[main]` The name of plugin `index` (`"sim"`), with the `(buf, len, out_len)` convention: the
+// string and a NUL are copied when they fit in `len` bytes; `*out_len` (when not NULL) gets the
+// length without the NUL, also when the buffer is too small (`HAPTIX_STATUS_BUFFER_TOO_SMALL`, nothing
+// copied); `buf` may be NULL when `len` is 0, to ask for the size.
+//
+// # Safety
+// `registry` is NULL or live; `buf` is NULL or valid for `len` bytes; `out_len` is NULL or valid.
+haptix_status haptix_registry_plugin_name(const struct haptix_registry *registry,
+                                          size_t index,
+                                          char *buf,
+                                          size_t len,
+                                          size_t *out_len);
+
+// `[main]` The version of plugin `index` (`"0.1.0"`), `(buf, len, out_len)` as
+// `haptix_registry_plugin_name`.
+//
+// # Safety
+// As `haptix_registry_plugin_name`.
+haptix_status haptix_registry_plugin_version(const struct haptix_registry *registry,
+                                             size_t index,
+                                             char *buf,
+                                             size_t len,
+                                             size_t *out_len);
+
+// `[main]` The file plugin `index` was loaded from, or `""` for a built-in plugin,
+// `(buf, len, out_len)` as `haptix_registry_plugin_name`.
+//
+// # Safety
+// As `haptix_registry_plugin_name`.
+haptix_status haptix_registry_plugin_path(const struct haptix_registry *registry,
+                                          size_t index,
+                                          char *buf,
+                                          size_t len,
+                                          size_t *out_len);
+
+// `[main]` The number of plugin files that discovery found but refused.
+//
+// # Safety
+// `registry` is NULL or live; `out` is NULL or valid for a write.
+haptix_status haptix_registry_refused_count(const struct haptix_registry *registry, size_t *out);
+
+// `[main]` Why refused file `index` was refused (the loader's message, naming the file),
+// `(buf, len, out_len)` as `haptix_registry_plugin_name`.
+//
+// # Safety
+// As `haptix_registry_plugin_name`.
+haptix_status haptix_registry_refused_message(const struct haptix_registry *registry,
+                                              size_t index,
+                                              char *buf,
+                                              size_t len,
+                                              size_t *out_len);
+
+// `[main]` The number of devices plugin `plugin_index` can open now (asks the plugin each call).
+//
+// # Safety
+// `registry` is NULL or live; `out` is NULL or valid for a write.
+haptix_status haptix_registry_device_count(const struct haptix_registry *registry,
+                                           size_t plugin_index,
+                                           size_t *out);
+
+// `[main]` The id (to pass to `haptix_registry_open`) of device `device_index` of plugin
+// `plugin_index`, `(buf, len, out_len)` as `haptix_registry_plugin_name`.
+//
+// # Safety
+// As `haptix_registry_plugin_name`.
+haptix_status haptix_registry_device_id(const struct haptix_registry *registry,
+                                        size_t plugin_index,
+                                        size_t device_index,
+                                        char *buf,
+                                        size_t len,
+                                        size_t *out_len);
+
+// `[main]` The human-readable name of device `device_index` of plugin `plugin_index`,
+// `(buf, len, out_len)` as `haptix_registry_plugin_name`.
+//
+// # Safety
+// As `haptix_registry_plugin_name`.
+haptix_status haptix_registry_device_name(const struct haptix_registry *registry,
+                                          size_t plugin_index,
+                                          size_t device_index,
+                                          char *buf,
+                                          size_t len,
+                                          size_t *out_len);
+
+// `[main]` The `HAPTIX_ROLE_*` bits of device `device_index` of plugin `plugin_index`.
+//
+// # Safety
+// `registry` is NULL or live; `out` is NULL or valid for a write.
+haptix_status haptix_registry_device_roles(const struct haptix_registry *registry,
+                                           size_t plugin_index,
+                                           size_t device_index,
+                                           uint32_t *out);
+
+// `[main]` Opens device `device_id` of the first plugin named `plugin` with a configuration string
+// (TOML, the plugin's format; NULL or `""` for defaults) and writes the new device to `*out`. Forces
+// stay off until `haptix_device_start`. Free it with `haptix_device_free`.
+// Errors: `HAPTIX_STATUS_NOT_FOUND` (no such plugin or device), `HAPTIX_STATUS_CONFIG` (the plugin
+// rejected the configuration), `HAPTIX_STATUS_NULL_POINTER`, `HAPTIX_STATUS_INVALID_UTF8`; the
+// message is in `haptix_last_error`.
+//
+// # Safety
+// `registry` is NULL or live; the strings are NULL or NUL-terminated; `out` is NULL or valid.
+haptix_status haptix_registry_open(const struct haptix_registry *registry,
+                                   const char *plugin,
+                                   const char *device_id,
+                                   const char *config,
+                                   struct haptix_host_device **out);
+
+// `[any]` Writes the default configuration to `*out`: 1 kHz, `SCHED_FIFO` 80 where permitted, no
+// pinning, watchdog at 5 periods.
+//
+// # Safety
+// `out` is NULL or valid for a write.
+haptix_status haptix_servo_config_default(struct haptix_servo_config *out);
+
+// `[main]` Starts a servo loop on a new thread that calls `callback(user, &tick)` once per tick at
+// `cfg->rate_hz` on an absolute-deadline schedule, until the callback returns `HAPTIX_TICK_STOP` or
+// `haptix_servo_stop_free` is called. Writes the loop to `*out`.
+//
+// `user` (may be NULL) is passed to every call; what it points to (typically the devices the
+// callback exchanges with) must stay valid until `haptix_servo_stop_free` returns, and must not be
+// used by other threads meanwhile. Errors: `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration,
+// `HAPTIX_STATUS_NULL_POINTER` for a NULL `cfg`, `callback` or `out`.
+//
+// # Safety
+// `cfg` is NULL or valid for a read; `callback` may be called with `user` on another thread; `out` is
+// NULL or valid for a write.
+haptix_status haptix_servo_new(const struct haptix_servo_config *cfg,
+                               haptix_servo_tick_fn callback,
+                               void *user,
+                               struct haptix_servo **out);
+
+// `[any]` The loop's live statistics, to `*out`.
+//
+// # Safety
+// `servo` is NULL or live; `out` is NULL or valid for a write.
+haptix_status haptix_servo_get_stats(const struct haptix_servo *servo,
+                                     struct haptix_servo_stats *out);
+
+// `[any]` 1 to `*out` once the loop has ended by itself (its callback returned `HAPTIX_TICK_STOP`),
+// else 0. The loop still needs `haptix_servo_stop_free`.
+//
+// # Safety
+// `servo` is NULL or live; `out` is NULL or valid for a write.
+haptix_status haptix_servo_finished(const struct haptix_servo *servo, uint32_t *out);
+
+// `[main]` Stops the loop after its current tick, waits for the servo thread to end and frees the
+// loop. When it returns, the callback is not running and will not be called again, so the devices
+// can be stopped and freed. Takes ownership: `servo` is invalid afterwards. NULL is a no-op
+// (`HAPTIX_STATUS_OK`). Not from the callback itself.
+//
+// # Safety
+// `servo` is NULL or a loop from `haptix_servo_new` not yet freed.
+haptix_status haptix_servo_stop_free(struct haptix_servo *servo);
+
+// `[main]` Runs `callback(user, &tick)` on the calling thread with simulated time: up to `ticks`
+// ticks at `rate_hz` (or until the callback returns `HAPTIX_TICK_STOP`), no waiting, zero lateness.
+// Deterministic, for experiments and tests on the sim devices. Writes the ticks run to `*out_ticks`
+// (may be NULL).
+//
+// # Safety
+// `callback` may be called with `user` on this thread; `out_ticks` is NULL or valid for a write.
+haptix_status haptix_servo_simulate(double rate_hz,
+                                    uint64_t ticks,
+                                    haptix_servo_tick_fn callback,
+                                    void *user,
+                                    uint64_t *out_ticks);
 
 #ifdef __cplusplus
 }  // extern "C"

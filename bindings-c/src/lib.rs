@@ -7,10 +7,24 @@
 //! The header is generated with a pinned cbindgen by the test `header_is_fresh`; CI fails when the
 //! checked-in header is stale. Regenerate with `HAPTIX_BLESS=1 cargo test -p haptix-c --test header`.
 
+#![allow(non_camel_case_types)]
+
 use std::ffi::{CStr, c_char};
 
 use haptix::ErrorKind;
 pub use haptix::abi::*;
+
+mod ffi;
+
+pub mod device;
+pub mod needle;
+pub mod registry;
+pub mod servo;
+
+pub use device::*;
+pub use needle::*;
+pub use registry::*;
+pub use servo::*;
 
 /// Major version of libhaptix.
 pub const HAPTIX_VERSION_MAJOR: u32 = 0;
@@ -62,6 +76,31 @@ pub extern "C" fn haptix_status_describe(status: haptix_status) -> *const c_char
         }
         Some(ErrorKind::Timeout) => c"a timeout or watchdog expired".as_ptr(),
         _ => c"unknown status".as_ptr(),
+    }
+}
+
+/// `[any]` The message of the last failed call on this thread (every `haptix_*` function that
+/// returns an error records one, naming what failed), with the `(buf, len, out_len)` convention of
+/// `haptix_registry_plugin_name`; `""` when none failed yet. Errors of device calls are also kept on
+/// the device (`haptix_device_last_error`), readable from another thread.
+///
+/// # Safety
+/// `buf` is NULL or valid for `len` bytes of writes; `out_len` is NULL or valid for a write.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn haptix_last_error(
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> haptix_status {
+    let copied = ffi::with_last_error(|m| {
+        // SAFETY: the caller's contract on `buf`, `len` and `out_len`.
+        std::panic::catch_unwind(|| unsafe { ffi::copy_out(m, buf, len, out_len) })
+    });
+    match copied {
+        Ok(Ok(())) => HAPTIX_STATUS_OK,
+        // Not recorded as the last error: that would overwrite the message being asked for.
+        Ok(Err(e)) => e.status(),
+        Err(_) => HAPTIX_STATUS_PANIC,
     }
 }
 

@@ -49,6 +49,20 @@ pub fn clamp_norm(v: Vec3, max_norm: f64) -> Vec3 {
     }
 }
 
+/// Below this magnitude a simulated or filtered quantity is zero.
+///
+/// States that decay geometrically toward zero (a filter fed zeros, a damped integrator at rest)
+/// reach subnormal numbers after a few thousand ticks, and on x86 every operation on a subnormal
+/// costs about a hundred cycles: a tick of the predictive pipeline on the sim devices became six
+/// times slower after 20 s. Integrators and filters flush below this.
+pub const TINY: f64 = 1e-200;
+
+/// `v` with every component smaller than [`TINY`] in magnitude set to zero.
+#[inline]
+pub fn flush_tiny(v: Vec3) -> Vec3 {
+    Vec3::select(v.abs().cmplt(Vec3::splat(TINY)), Vec3::ZERO, v)
+}
+
 /// An axis-aligned box in a device's base frame (m): a workspace.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Aabb {

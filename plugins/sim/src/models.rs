@@ -4,7 +4,7 @@
 
 use haptix::Vec3;
 use haptix::env::Environment;
-use haptix::units::{Aabb, clamp_norm};
+use haptix::units::{Aabb, clamp_norm, flush_tiny};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -127,8 +127,8 @@ impl MasterModel {
                 fingertip_force: self.fingertip,
             });
             let a = (self.force + hand - self.cfg.damping * self.v) / self.cfg.mass;
-            self.v += a * h;
-            self.x += self.v * h;
+            self.v = flush_tiny(self.v + a * h);
+            self.x = flush_tiny(self.x + self.v * h);
             hard_stop(&self.cfg.workspace, &mut self.x, &mut self.v);
             self.t += h;
         }
@@ -214,8 +214,8 @@ impl SlaveModel {
         for _ in 0..n {
             self.contact = self.environment.step(h, self.x, self.v);
             let a = (self.drive_force() + self.contact) / self.cfg.mass;
-            self.v += a * h;
-            self.x += self.v * h;
+            self.v = flush_tiny(self.v + a * h);
+            self.x = flush_tiny(self.x + self.v * h);
             hard_stop(&self.cfg.workspace, &mut self.x, &mut self.v);
             self.t += h;
         }

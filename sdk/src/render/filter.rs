@@ -22,11 +22,22 @@ use crate::error::{Error, Result};
 pub trait Sample:
     Copy + Default + Add<Output = Self> + Sub<Output = Self> + Mul<f64, Output = Self>
 {
+    /// The value with magnitudes below [`crate::units::TINY`] set to zero (no subnormal states).
+    fn flushed(self) -> Self;
 }
 
-impl<T> Sample for T where
-    T: Copy + Default + Add<Output = T> + Sub<Output = T> + Mul<f64, Output = T>
-{
+impl Sample for f64 {
+    #[inline]
+    fn flushed(self) -> Self {
+        if self.abs() < crate::units::TINY { 0.0 } else { self }
+    }
+}
+
+impl Sample for crate::units::Vec3 {
+    #[inline]
+    fn flushed(self) -> Self {
+        crate::units::flush_tiny(self)
+    }
 }
 
 /// The coefficients `(b0, b1, a1)` of a first-order Butterworth low-pass with cut-off `cutoff_hz`
@@ -116,7 +127,7 @@ impl<T: Sample> LowPass<T> {
             self.y = x;
             return x;
         }
-        self.y = x * self.b0 + self.x_prev * self.b1 - self.y * self.a1;
+        self.y = (x * self.b0 + self.x_prev * self.b1 - self.y * self.a1).flushed();
         self.x_prev = x;
         self.y
     }
@@ -219,6 +230,18 @@ impl<T: Sample> Kinematics<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_filter_fed_zeros_reaches_zero_not_subnormals() {
+        let mut lp = LowPass::<f64>::butterworth(5.0, 1.0 / 200.0).unwrap();
+        lp.step(1.0);
+        let mut y = 1.0;
+        for _ in 0..20_000 {
+            y = lp.step(0.0);
+            assert!(y == 0.0 || y.abs() >= f64::MIN_POSITIVE, "subnormal {y:e}");
+        }
+        assert_eq!(y, 0.0);
+    }
     use crate::units::Vec3;
 
     #[test]

@@ -1,0 +1,884 @@
+//! A test-only stand-in for Force Dimension's DHD library (`libdhd.so`), so that the haptix Omega 3
+//! plugin is tested without the hardware or the proprietary SDK.
+//!
+//! It exports the DHD C symbols the plugin uses, with the signatures of the SDK's `dhdc.h` (3.x:
+//! every device call takes a trailing `char ID`, -1 = the current device), the same numeric constants
+//! (`dhd_errors`, `DHD_STATUS_*`, `DHD_FORCEOFF_*`, `DHD_DEVICE_OMEGA3 = 33`, `DHD_TIMEGUARD = 1`,
+//! `DHD_MOTOR_SATURATED = 2`) and the same conventions: 0 = success, -1 = error with the code in
+//! `dhdErrorGetLast` and a message in `dhdErrorGetLastStr`; forces switched off by the controller (watchdog,
+//! velocity trip, force button, USB unplug) are not reported by `dhdSetForce`, only in the status
+//! array (`DHD_STATUS_FORCE`, `DHD_STATUS_FORCEOFFCAUSE`). None of the SDK's code is used.
+//!
+//! Behind the symbols is a point-mass model of an omega.3 handle (0.19 kg effector, gravity along -z,
+//! 0.5 N s/m of friction, a box workspace, 12 N of force): gravity compensation adds `m g` to the
+//! motor force at each `dhdSetForce` (it is computed on the host by the real library, so a host that
+//! stops sending forces stops compensating too); the firmware watchdog switches forces off when no
+//! force arrives within its period (units of 125 us); forces above the limit are scaled down and
+//! reported as `DHD_MOTOR_SATURATED`.
+//!
+//! Time is the wall clock by default. `standin_dhd_set_lockstep(dt)` switches to a test clock that
+//! advances by `dt` at every `dhdSetForce` (one host tick) and by `standin_dhd_advance`.
+//!
+//! The number of devices is 1, or `HAPTIX_STANDIN_DHD_DEVICES` when set at the first call.
+//!
+//! The `standin_dhd_*` functions are the test's control panel: device count, system type, hand model,
+//! injected faults, the applied force, and the log of every DHD call in order.
+
+use std::ffi::{CStr, c_char, c_double, c_int, c_uchar, c_uint, c_ushort};
+use std::fmt::Write as _;
+use std::sync::Mutex;
+use std::time::Instant;
+
+// `dhdc.h` constants (DHD SDK 3.x).
+const DHD_DEVICE_OMEGA3: c_int = 33;
+const DHD_ON: c_int = 1;
+const DHD_TIMEGUARD: c_int = 1;
+const DHD_MOTOR_SATURATED: c_int = 2;
+const DHD_MAX_STATUS: usize = 16;
+const DHD_STATUS_POWER: usize = 0;
+const DHD_STATUS_CONNECTED: usize = 1;
+const DHD_STATUS_STARTED: usize = 2;
+const DHD_STATUS_IDLE: usize = 4;
+const DHD_STATUS_FORCE: usize = 5;
+const DHD_STATUS_BRAKE: usize = 6;
+const DHD_STATUS_GRAVITY: usize = 10;
+const DHD_STATUS_FORCEOFFCAUSE: usize = 14;
+const DHD_FORCEOFF_NONE: c_int = 0;
+const DHD_FORCEOFF_BUTTON: c_int = 1;
+const DHD_FORCEOFF_VELOCITY: c_int = 2;
+const DHD_FORCEOFF_WATCHDOG: c_int = 3;
+const DHD_FORCEOFF_SOFTWARE: c_int = 4;
+const DHD_FORCEOFF_USBDISCN: c_int = 5;
+// enum dhd_errors
+const DHD_NO_ERROR: c_int = 0;
+const DHD_ERROR_COM: c_int = 2;
+const DHD_ERROR_NO_DEVICE_FOUND: c_int = 5;
+const DHD_ERROR_INVALID_INDEX: c_int = 15;
+const DHD_ERROR_NULL_ARGUMENT: c_int = 17;
+const DHD_ERROR_DEVICE_IN_USE: c_int = 20;
+
+/// Faults for [`standin_dhd_inject`].
+pub const INJECT_CLEAR: c_int = 0;
+/// The USB cable is pulled: forces off (cause USBDISCN), every call fails with DHD_ERROR_COM.
+pub const INJECT_UNPLUG: c_int = 1;
+/// Communication fails: every call fails with DHD_ERROR_COM; forces stay at the last command until the
+/// firmware watchdog switches them off.
+pub const INJECT_COMM: c_int = 2;
+/// The controller's velocity safety trips: forces off (cause VELOCITY).
+pub const INJECT_VELOCITY: c_int = 3;
+/// The operator presses the force button: forces off (cause BUTTON).
+pub const INJECT_BUTTON: c_int = 4;
+
+const MASS: f64 = 0.19;
+const G: f64 = 9.81;
+const FRICTION: f64 = 0.5;
+const BRAKE_DAMPING: f64 = 20.0;
+const HW_MAX_FORCE: f64 = 12.0;
+const HALF: [f64; 3] = [0.08, 0.08, 0.055];
+const TIMEGUARD_S: f64 = 1e-4;
+
+#[derive(Debug, Clone, Copy)]
+struct Hand {
+    center: [f64; 3],
+    axis: [f64; 3],
+    amplitude: f64,
+    frequency: f64,
+    stiffness: f64,
+    damping: f64,
+}
+
+#[derive(Debug, Clone)]
+struct Dev {
+    serial: u16,
+    system_type: c_int,
+    present: bool,
+    open: bool,
+    comm_error: bool,
+    force_enabled: bool,
+    off_cause: c_int,
+    brakes: bool,
+    gravity: bool,
+    max_force: f64,
+    watchdog: u8,
+    last_force_t: f64,
+    last_pos_read: Option<f64>,
+    x: [f64; 3],
+    v: [f64; 3],
+    /// The force rendered to the operator (after the limit), and the motor force (with gravity).
+    force: [f64; 3],
+    motor: [f64; 3],
+    buttons: c_uint,
+    hand: Option<Hand>,
+}
+
+impl Dev {
+    fn new(i: usize) -> Dev {
+        Dev {
+            serial: 11_000 + i as u16,
+            system_type: DHD_DEVICE_OMEGA3,
+            present: true,
+            open: false,
+            comm_error: false,
+            force_enabled: false,
+            off_cause: DHD_FORCEOFF_NONE,
+            brakes: true,
+            gravity: false,
+            max_force: -1.0,
+            watchdog: 0,
+            last_force_t: 0.0,
+            last_pos_read: None,
+            x: [0.0; 3],
+            v: [0.0; 3],
+            force: [0.0; 3],
+            motor: [0.0; 3],
+            buttons: 0,
+            hand: None,
+        }
+    }
+
+    fn forces_on(&self) -> bool {
+        self.force_enabled && self.off_cause == DHD_FORCEOFF_NONE
+    }
+
+    fn switch_off(&mut self, cause: c_int) {
+        if self.forces_on() {
+            self.off_cause = cause;
+        }
+        self.force = [0.0; 3];
+        self.motor = [0.0; 3];
+    }
+
+    /// Integrates the handle over `h` seconds ending at time `t`.
+    fn step(&mut self, t: f64, h: f64) {
+        if !self.open {
+            return;
+        }
+        if self.forces_on() && self.watchdog > 0 {
+            let period = self.watchdog as f64 * 125e-6;
+            if t - self.last_force_t > period + 1e-12 {
+                self.switch_off(DHD_FORCEOFF_WATCHDOG);
+            }
+        }
+        let motor = if self.forces_on() {
+            self.motor
+        } else {
+            [0.0; 3]
+        };
+        let damping = if !self.forces_on() && self.brakes {
+            FRICTION + BRAKE_DAMPING
+        } else {
+            FRICTION
+        };
+        for i in 0..3 {
+            let mut f = motor[i] - damping * self.v[i];
+            if i == 2 {
+                f -= MASS * G;
+            }
+            if let Some(hd) = self.hand {
+                let w = std::f64::consts::TAU * hd.frequency;
+                let target = hd.center[i] + hd.axis[i] * hd.amplitude * (w * t).sin();
+                let target_v = hd.axis[i] * hd.amplitude * w * (w * t).cos();
+                f += hd.stiffness * (target - self.x[i]) + hd.damping * (target_v - self.v[i]);
+            }
+            self.v[i] += f / MASS * h;
+            self.x[i] += self.v[i] * h;
+            if self.x[i].abs() > HALF[i] {
+                self.x[i] = self.x[i].clamp(-HALF[i], HALF[i]);
+                self.v[i] = 0.0;
+            }
+        }
+    }
+}
+
+#[derive(Debug)]
+struct State {
+    devs: Vec<Dev>,
+    current: Option<usize>,
+    errno: c_int,
+    lockstep: Option<f64>,
+    t: f64,
+    epoch: Instant,
+    log: Vec<String>,
+}
+
+impl State {
+    fn new() -> State {
+        let count = std::env::var("HAPTIX_STANDIN_DHD_DEVICES")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .unwrap_or(1);
+        State {
+            devs: (0..count).map(Dev::new).collect(),
+            current: None,
+            errno: DHD_NO_ERROR,
+            lockstep: None,
+            t: 0.0,
+            epoch: Instant::now(),
+            log: Vec::new(),
+        }
+    }
+
+    fn advance_to(&mut self, t_end: f64) {
+        while self.t < t_end {
+            let h = (t_end - self.t).min(5e-4);
+            self.t += h;
+            let t = self.t;
+            for d in &mut self.devs {
+                d.step(t, h);
+            }
+        }
+    }
+
+    /// Brings the model up to now (wall clock), unless the test clock is in use.
+    fn sync(&mut self) {
+        if self.lockstep.is_none() {
+            let now = self.epoch.elapsed().as_secs_f64();
+            self.advance_to(now);
+        }
+    }
+
+    fn fail(&mut self, code: c_int) -> c_int {
+        self.errno = code;
+        -1
+    }
+
+    /// The index of the device `id` names (-1: the current one), open and reachable.
+    fn device(&mut self, id: c_char) -> Result<usize, c_int> {
+        let id = sid(id);
+        let i = if id < 0 {
+            self.current.ok_or(DHD_ERROR_NO_DEVICE_FOUND)?
+        } else {
+            id as usize
+        };
+        match self.devs.get(i) {
+            Some(d) if d.open && d.present && !d.comm_error => Ok(i),
+            Some(d) if d.open => Err(DHD_ERROR_COM),
+            Some(_) => Err(DHD_ERROR_NO_DEVICE_FOUND),
+            None => Err(DHD_ERROR_INVALID_INDEX),
+        }
+    }
+
+    fn log(&mut self, entry: std::fmt::Arguments<'_>) {
+        let mut s = String::new();
+        let _ = s.write_fmt(entry);
+        self.log.push(s);
+    }
+}
+
+/// A device id as a signed number (`char` is unsigned on some targets; -1 is the current device).
+#[allow(clippy::unnecessary_cast)]
+fn sid(id: c_char) -> i32 {
+    id as i8 as i32
+}
+
+static STATE: Mutex<Option<State>> = Mutex::new(None);
+
+/// Runs `f` on the library state, never letting a panic unwind into C.
+fn with<R>(fallback: R, f: impl FnOnce(&mut State) -> R) -> R {
+    let mut guard = STATE.lock().unwrap_or_else(|e| e.into_inner());
+    let state = guard.get_or_insert_with(State::new);
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(state))).unwrap_or(fallback)
+}
+
+/// Runs a device call: resolves `id`, syncs the clock, and maps a failure to -1 + errno.
+fn device_call(
+    name: &str,
+    id: c_char,
+    f: impl FnOnce(&mut State, usize) -> Result<c_int, c_int>,
+) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("{name}({})", sid(id)));
+        s.sync();
+        match s.device(id).and_then(|i| f(s, i)) {
+            Ok(r) => {
+                s.errno = DHD_NO_ERROR;
+                r
+            }
+            Err(code) => s.fail(code),
+        }
+    })
+}
+
+/// Writes a triple through three out-pointers.
+///
+/// # Safety
+/// Each pointer is NULL or valid for a write of one `double`.
+unsafe fn write3(px: *mut c_double, py: *mut c_double, pz: *mut c_double, v: [f64; 3]) -> bool {
+    if px.is_null() || py.is_null() || pz.is_null() {
+        return false;
+    }
+    // SAFETY: non-NULL, and valid for writes by the caller's contract (the DHD API's).
+    unsafe {
+        *px = v[0];
+        *py = v[1];
+        *pz = v[2];
+    }
+    true
+}
+
+// ---------------------------------------------------------------------------------------------
+// The DHD API.
+
+/// `int dhdGetDeviceCount()`: the number of devices connected.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdGetDeviceCount() -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdGetDeviceCount()"));
+        s.devs.iter().filter(|d| d.present).count() as c_int
+    })
+}
+
+fn open_index(s: &mut State, i: usize) -> c_int {
+    match s.devs.get_mut(i) {
+        Some(d) if d.present && d.open => s.fail(DHD_ERROR_DEVICE_IN_USE),
+        Some(d) if d.present => {
+            d.open = true;
+            d.force_enabled = false;
+            d.off_cause = DHD_FORCEOFF_NONE;
+            d.brakes = true;
+            d.gravity = false;
+            d.max_force = -1.0;
+            d.watchdog = 0;
+            d.force = [0.0; 3];
+            d.motor = [0.0; 3];
+            s.current = Some(i);
+            s.errno = DHD_NO_ERROR;
+            i as c_int
+        }
+        _ => s.fail(DHD_ERROR_NO_DEVICE_FOUND),
+    }
+}
+
+/// `int dhdOpen()`: opens the first available device; returns its ID or -1.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdOpen() -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdOpen()"));
+        s.sync();
+        match s.devs.iter().position(|d| d.present && !d.open) {
+            Some(i) => open_index(s, i),
+            None => s.fail(DHD_ERROR_NO_DEVICE_FOUND),
+        }
+    })
+}
+
+/// `int dhdOpenID(char ID)`: opens the device with this index; returns the ID or -1.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdOpenID(id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdOpenID({})", sid(id)));
+        s.sync();
+        let id = sid(id);
+        if id < 0 {
+            return s.fail(DHD_ERROR_INVALID_INDEX);
+        }
+        open_index(s, id as usize)
+    })
+}
+
+/// `int dhdOpenSerial(int serial)`: opens the device with this serial number; returns its ID or -1.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdOpenSerial(serial: c_int) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdOpenSerial({serial})"));
+        s.sync();
+        match s
+            .devs
+            .iter()
+            .position(|d| d.present && d.serial as c_int == serial)
+        {
+            Some(i) => open_index(s, i),
+            None => s.fail(DHD_ERROR_NO_DEVICE_FOUND),
+        }
+    })
+}
+
+/// `int dhdClose(char ID)`.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdClose(id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdClose({})", sid(id)));
+        s.sync();
+        let i = if sid(id) < 0 {
+            s.current
+        } else {
+            Some(sid(id) as usize)
+        };
+        match i.and_then(|i| s.devs.get_mut(i).map(|d| (i, d))) {
+            Some((i, d)) if d.open => {
+                d.open = false;
+                d.force_enabled = false;
+                d.force = [0.0; 3];
+                d.motor = [0.0; 3];
+                if s.current == Some(i) {
+                    s.current = None;
+                }
+                s.errno = DHD_NO_ERROR;
+                0
+            }
+            _ => s.fail(DHD_ERROR_INVALID_INDEX),
+        }
+    })
+}
+
+/// `int dhdStop(char ID)`: forces off, brakes on.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdStop(id: c_char) -> c_int {
+    device_call("dhdStop", id, |s, i| {
+        let d = &mut s.devs[i];
+        d.force_enabled = false;
+        d.brakes = true;
+        d.force = [0.0; 3];
+        d.motor = [0.0; 3];
+        Ok(0)
+    })
+}
+
+/// `int dhdGetSystemType(char ID)`: `DHD_DEVICE_*`, or -1.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdGetSystemType(id: c_char) -> c_int {
+    device_call("dhdGetSystemType", id, |s, i| Ok(s.devs[i].system_type))
+}
+
+/// `int dhdGetSerialNumber(ushort *sn, char ID)`.
+///
+/// # Safety
+/// `sn` is NULL or valid for a write.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn dhdGetSerialNumber(sn: *mut c_ushort, id: c_char) -> c_int {
+    device_call("dhdGetSerialNumber", id, |s, i| {
+        if sn.is_null() {
+            return Err(DHD_ERROR_NULL_ARGUMENT);
+        }
+        // SAFETY: non-NULL and valid for a write by the caller's contract.
+        unsafe { *sn = s.devs[i].serial };
+        Ok(0)
+    })
+}
+
+/// `int dhdEnableForce(uchar val, char ID)`: DHD_ON clears a force-off and enables forces.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdEnableForce(val: c_uchar, id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdEnableForce({val},{})", sid(id)));
+        s.sync();
+        let t = s.t;
+        match s.device(id) {
+            Ok(i) => {
+                let d = &mut s.devs[i];
+                if val as c_int == DHD_ON {
+                    d.force_enabled = true;
+                    d.off_cause = DHD_FORCEOFF_NONE;
+                    d.last_force_t = t;
+                } else {
+                    d.switch_off(DHD_FORCEOFF_SOFTWARE);
+                    d.force_enabled = false;
+                }
+                s.errno = DHD_NO_ERROR;
+                0
+            }
+            Err(c) => s.fail(c),
+        }
+    })
+}
+
+/// `int dhdSetBrakes(int val, char ID)`.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdSetBrakes(val: c_int, id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdSetBrakes({val},{})", sid(id)));
+        s.sync();
+        match s.device(id) {
+            Ok(i) => {
+                s.devs[i].brakes = val == DHD_ON;
+                s.errno = DHD_NO_ERROR;
+                0
+            }
+            Err(c) => s.fail(c),
+        }
+    })
+}
+
+/// `int dhdSetGravityCompensation(int val, char ID)`.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdSetGravityCompensation(val: c_int, id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdSetGravityCompensation({val},{})", sid(id)));
+        s.sync();
+        match s.device(id) {
+            Ok(i) => {
+                s.devs[i].gravity = val == DHD_ON;
+                s.errno = DHD_NO_ERROR;
+                0
+            }
+            Err(c) => s.fail(c),
+        }
+    })
+}
+
+/// `int dhdSetMaxForce(double f, char ID)`: a negative limit removes it.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdSetMaxForce(f: c_double, id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdSetMaxForce({f},{})", sid(id)));
+        s.sync();
+        match s.device(id) {
+            Ok(i) => {
+                s.devs[i].max_force = f;
+                s.errno = DHD_NO_ERROR;
+                0
+            }
+            Err(c) => s.fail(c),
+        }
+    })
+}
+
+/// `int dhdSetWatchdog(unsigned char val, char ID)`: period in units of 125 us, 0 disables it.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdSetWatchdog(val: c_uchar, id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdSetWatchdog({val},{})", sid(id)));
+        s.sync();
+        let t = s.t;
+        match s.device(id) {
+            Ok(i) => {
+                s.devs[i].watchdog = val;
+                s.devs[i].last_force_t = t;
+                s.errno = DHD_NO_ERROR;
+                0
+            }
+            Err(c) => s.fail(c),
+        }
+    })
+}
+
+/// `int dhdGetPosition(double *px, double *py, double *pz, char ID)` (m). Returns DHD_TIMEGUARD when
+/// called again within 100 us (the value is the last one read).
+///
+/// # Safety
+/// Each pointer is NULL or valid for a write.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn dhdGetPosition(
+    px: *mut c_double,
+    py: *mut c_double,
+    pz: *mut c_double,
+    id: c_char,
+) -> c_int {
+    device_call("dhdGetPosition", id, |s, i| {
+        let t = s.t;
+        let d = &mut s.devs[i];
+        // SAFETY: the pointers come from the caller with the DHD API's contract.
+        if !unsafe { write3(px, py, pz, d.x) } {
+            return Err(DHD_ERROR_NULL_ARGUMENT);
+        }
+        let guard = d.last_pos_read.is_some_and(|r| t - r < TIMEGUARD_S);
+        if !guard {
+            d.last_pos_read = Some(t);
+        }
+        Ok(if guard { DHD_TIMEGUARD } else { 0 })
+    })
+}
+
+/// `int dhdGetLinearVelocity(double *vx, double *vy, double *vz, char ID)` (m/s).
+///
+/// # Safety
+/// Each pointer is NULL or valid for a write.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn dhdGetLinearVelocity(
+    vx: *mut c_double,
+    vy: *mut c_double,
+    vz: *mut c_double,
+    id: c_char,
+) -> c_int {
+    device_call("dhdGetLinearVelocity", id, |s, i| {
+        // SAFETY: the pointers come from the caller with the DHD API's contract.
+        if unsafe { write3(vx, vy, vz, s.devs[i].v) } {
+            Ok(0)
+        } else {
+            Err(DHD_ERROR_NULL_ARGUMENT)
+        }
+    })
+}
+
+/// `int dhdSetForce(double fx, double fy, double fz, char ID)` (N): 0, DHD_MOTOR_SATURATED when the
+/// force was scaled down to the limit, or -1. In lockstep mode, one host tick passes after it.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdSetForce(fx: c_double, fy: c_double, fz: c_double, id: c_char) -> c_int {
+    with(-1, |s| {
+        s.log(format_args!("dhdSetForce({fx},{fy},{fz},{})", sid(id)));
+        s.sync();
+        let t = s.t;
+        let r = match s.device(id) {
+            Ok(i) => {
+                let d = &mut s.devs[i];
+                let mut f = [fx, fy, fz];
+                let mut rc = 0;
+                if !f.iter().all(|v| v.is_finite()) {
+                    f = [0.0; 3];
+                }
+                let limit = if d.max_force >= 0.0 {
+                    d.max_force.min(HW_MAX_FORCE)
+                } else {
+                    HW_MAX_FORCE
+                };
+                let n = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+                if n > limit {
+                    for c in &mut f {
+                        *c *= limit / n;
+                    }
+                    rc = DHD_MOTOR_SATURATED;
+                }
+                d.last_force_t = t;
+                if d.forces_on() {
+                    d.force = f;
+                    d.motor = f;
+                    if d.gravity {
+                        d.motor[2] += MASS * G;
+                    }
+                }
+                s.errno = DHD_NO_ERROR;
+                rc
+            }
+            Err(c) => s.fail(c),
+        };
+        if let Some(dt) = s.lockstep {
+            let end = s.t + dt;
+            s.advance_to(end);
+        }
+        r
+    })
+}
+
+/// `uint dhdGetButtonMask(char ID)`: bit n = button n.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdGetButtonMask(id: c_char) -> c_uint {
+    let r = device_call("dhdGetButtonMask", id, |s, i| Ok(s.devs[i].buttons as c_int));
+    if r < 0 { 0 } else { r as c_uint }
+}
+
+/// `int dhdGetStatus(int status[DHD_MAX_STATUS], char ID)`.
+///
+/// # Safety
+/// `status` is NULL or valid for writes of DHD_MAX_STATUS ints.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn dhdGetStatus(status: *mut c_int, id: c_char) -> c_int {
+    device_call("dhdGetStatus", id, |s, i| {
+        if status.is_null() {
+            return Err(DHD_ERROR_NULL_ARGUMENT);
+        }
+        let d = &s.devs[i];
+        let mut a = [0 as c_int; DHD_MAX_STATUS];
+        a[DHD_STATUS_POWER] = 1;
+        a[DHD_STATUS_CONNECTED] = 1;
+        a[DHD_STATUS_STARTED] = 1;
+        a[DHD_STATUS_IDLE] = c_int::from(!d.forces_on());
+        a[DHD_STATUS_FORCE] = c_int::from(d.forces_on());
+        a[DHD_STATUS_BRAKE] = c_int::from(d.brakes && !d.forces_on());
+        a[DHD_STATUS_GRAVITY] = c_int::from(d.gravity);
+        a[DHD_STATUS_FORCEOFFCAUSE] = d.off_cause;
+        // SAFETY: valid for DHD_MAX_STATUS ints by the caller's contract.
+        unsafe { std::ptr::copy_nonoverlapping(a.as_ptr(), status, DHD_MAX_STATUS) };
+        Ok(0)
+    })
+}
+
+/// `int dhdErrorGetLast()`.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdErrorGetLast() -> c_int {
+    with(0, |s| s.errno)
+}
+
+fn error_str(code: c_int) -> &'static CStr {
+    match code {
+        DHD_NO_ERROR => c"no error",
+        1 => c"undocumented error",
+        DHD_ERROR_COM => c"communication error between the host and the device",
+        DHD_ERROR_NO_DEVICE_FOUND => c"no device found",
+        DHD_ERROR_INVALID_INDEX => c"invalid device index",
+        DHD_ERROR_NULL_ARGUMENT => c"NULL argument",
+        DHD_ERROR_DEVICE_IN_USE => c"the device is already in use",
+        _ => c"error",
+    }
+}
+
+/// `const char* dhdErrorGetLastStr()`.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdErrorGetLastStr() -> *const c_char {
+    error_str(dhdErrorGetLast()).as_ptr()
+}
+
+/// `const char* dhdErrorGetStr(int error)`.
+#[unsafe(no_mangle)]
+pub extern "C" fn dhdErrorGetStr(error: c_int) -> *const c_char {
+    error_str(error).as_ptr()
+}
+
+// ---------------------------------------------------------------------------------------------
+// The test's control panel (not part of DHD).
+
+/// Resets everything: `count` omega.3 devices (serials 11000, 11001, ...), closed, wall clock, empty log.
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_reset(count: c_int) {
+    with((), |s| {
+        *s = State::new();
+        s.devs = (0..count.max(0) as usize).map(Dev::new).collect();
+    })
+}
+
+/// Sets the system type a device reports (33 = omega.3).
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_set_system_type(index: c_int, system_type: c_int) {
+    with((), |s| {
+        if let Some(d) = s.devs.get_mut(index as usize) {
+            d.system_type = system_type;
+        }
+    })
+}
+
+/// Switches to the test clock: `dt` s pass at each `dhdSetForce`; `dt <= 0` goes back to the wall clock.
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_set_lockstep(dt: c_double) {
+    with((), |s| {
+        if dt > 0.0 {
+            s.lockstep = Some(dt);
+        } else {
+            s.lockstep = None;
+            s.epoch = Instant::now() - std::time::Duration::from_secs_f64(s.t.max(0.0));
+        }
+    })
+}
+
+/// Lets `dt` s pass on the test clock (no host call meanwhile).
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_advance(dt: c_double) {
+    with((), |s| {
+        if s.lockstep.is_some() && dt > 0.0 {
+            let end = s.t + dt;
+            s.advance_to(end);
+        }
+    })
+}
+
+/// Injects a fault (`INJECT_*`) into a device; `INJECT_CLEAR` plugs it back and clears comm errors.
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_inject(index: c_int, fault: c_int) {
+    with((), |s| {
+        let Some(d) = s.devs.get_mut(index as usize) else {
+            return;
+        };
+        match fault {
+            INJECT_UNPLUG => {
+                d.switch_off(DHD_FORCEOFF_USBDISCN);
+                d.present = false;
+            }
+            INJECT_COMM => d.comm_error = true,
+            INJECT_VELOCITY => d.switch_off(DHD_FORCEOFF_VELOCITY),
+            INJECT_BUTTON => d.switch_off(DHD_FORCEOFF_BUTTON),
+            _ => {
+                d.present = true;
+                d.comm_error = false;
+            }
+        }
+    })
+}
+
+/// Places the handle at rest at (x, y, z) (m).
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_set_position(index: c_int, x: c_double, y: c_double, z: c_double) {
+    with((), |s| {
+        if let Some(d) = s.devs.get_mut(index as usize) {
+            d.x = [x, y, z];
+            d.v = [0.0; 3];
+        }
+    })
+}
+
+/// Sets the buttons pressed (bit n = button n).
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_set_buttons(index: c_int, mask: c_uint) {
+    with((), |s| {
+        if let Some(d) = s.devs.get_mut(index as usize) {
+            d.buttons = mask;
+        }
+    })
+}
+
+/// Puts an operator's hand on the handle: a spring-damper to `center + axis amplitude sin(2 pi f t)`.
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_set_hand(
+    index: c_int,
+    center_z: c_double,
+    amplitude: c_double,
+    frequency: c_double,
+    stiffness: c_double,
+    damping: c_double,
+) {
+    with((), |s| {
+        if let Some(d) = s.devs.get_mut(index as usize) {
+            d.hand = Some(Hand {
+                center: [0.0, 0.0, center_z],
+                axis: [0.0, 0.0, 1.0],
+                amplitude,
+                frequency,
+                stiffness,
+                damping,
+            });
+        }
+    })
+}
+
+/// Reads the force the motors render to the operator now (N, without the gravity compensation) and
+/// the position (m). Returns 1 when forces are on, 0 when off, -1 for a bad index.
+///
+/// # Safety
+/// `force` and `position` are NULL or valid for writes of 3 doubles.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn standin_dhd_probe(
+    index: c_int,
+    force: *mut c_double,
+    position: *mut c_double,
+) -> c_int {
+    with(-1, |s| {
+        s.sync();
+        let Some(d) = s.devs.get(index as usize) else {
+            return -1;
+        };
+        let f = if d.forces_on() { d.force } else { [0.0; 3] };
+        if !force.is_null() {
+            // SAFETY: valid for 3 doubles by the caller's contract.
+            unsafe { std::ptr::copy_nonoverlapping(f.as_ptr(), force, 3) };
+        }
+        if !position.is_null() {
+            // SAFETY: valid for 3 doubles by the caller's contract.
+            unsafe { std::ptr::copy_nonoverlapping(d.x.as_ptr(), position, 3) };
+        }
+        c_int::from(d.forces_on())
+    })
+}
+
+/// Copies the call log (one call per line) into `buf` (NUL-terminated, truncated to `len`); returns
+/// the full length without the NUL.
+///
+/// # Safety
+/// `buf` is NULL or valid for writes of `len` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn standin_dhd_log(buf: *mut c_char, len: usize) -> usize {
+    with(0, |s| {
+        let text = s.log.join("\n");
+        if !buf.is_null() && len > 0 {
+            let n = text.len().min(len - 1);
+            // SAFETY: `buf` is valid for `len` bytes by the caller's contract; n + 1 <= len.
+            unsafe {
+                std::ptr::copy_nonoverlapping(text.as_ptr().cast::<c_char>(), buf, n);
+                *buf.add(n) = 0;
+            }
+        }
+        text.len()
+    })
+}
+
+/// Empties the call log.
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_dhd_log_clear() {
+    with((), |s| s.log.clear())
+}
