@@ -81,4 +81,12 @@ fn main() {
         );
     }
     println!("cargo:rustc-env=HAPTIX_TEST_FIXTURES={}", out.display());
+    // The C API tests (tests/c_api.rs) compile C and C++ programs at test time with the same compiler
+    // as above: they need the target and host triples that only a build script sees.
+    for var in ["TARGET", "HOST"] {
+        println!(
+            "cargo:rustc-env=HAPTIX_TEST_{var}={}",
+            std::env::var(var).unwrap()
+        );
+    }
 }
