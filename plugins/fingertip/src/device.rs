@@ -1,0 +1,277 @@
+//! [`FingertipDisplay`]: the driver, a haptix [`Cutaneous`] device over any [`HidTransport`].
+
+use haptix::device::{Capabilities, DeviceStatus, Limits};
+use haptix::units::Aabb;
+use haptix::{
+    Cutaneous, CutaneousCommand, CutaneousState, Device, DeviceInfo, Error, Result, Roles, Vec3,
+};
+
+use crate::kinematics::{Geometry, Pose};
+use crate::protocol::{
+    self, CMD_CLEAR_ESTOP, CMD_ENABLE, CMD_ESTOP, Command, FAULT_ESTOP, ID_INFO, ID_LIMITS,
+    REPORT_LEN, State,
+};
+use crate::transport::HidTransport;
+
+/// Settings of the driver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriverConfig {
+    /// The user's fingertip stiffness (N/m); `None` uses the device's calibration (or 500).
+    pub finger_stiffness: Option<f64>,
+    /// The firmware watchdog (ms): without a command for this long the platform retracts. 50.
+    pub watchdog_ms: u16,
+    /// The display's geometry.
+    pub geometry: Geometry,
+}
+
+impl Default for DriverConfig {
+    fn default() -> Self {
+        DriverConfig {
+            finger_stiffness: None,
+            watchdog_ms: 50,
+            geometry: Geometry::default(),
+        }
+    }
+}
+
+/// The 3-cable fingertip display: turns a desired fingertip force into a platform pose and motor
+/// targets, sends them in sequence-numbered command reports, and reads the force sensors.
+#[derive(Debug)]
+pub struct FingertipDisplay<T: HidTransport> {
+    transport: T,
+    cfg: DriverConfig,
+    info: DeviceInfo,
+    status: DeviceStatus,
+    stiffness: f64,
+    limits: protocol::Limits,
+    seq: u16,
+    dt: f64,
+    t: f64,
+    targets: [f32; 3],
+    target: Vec3,
+    measured_pose: Pose,
+    last_state: State,
+}
+
+fn feature<T: HidTransport>(t: &mut T, id: u8) -> Result<[u8; REPORT_LEN]> {
+    let mut buf = [0u8; REPORT_LEN];
+    t.get_feature(id, &mut buf)?;
+    Ok(buf)
+}
+
+impl<T: HidTransport> FingertipDisplay<T> {
+    /// Opens the display behind `transport` (forces off until `start`): reads its limits and info.
+    pub fn open(mut transport: T, id: &str, cfg: DriverConfig) -> Result<Self> {
+        let limits = protocol::Limits::decode(&feature(&mut transport, ID_LIMITS)?)?;
+        let info = protocol::Info::decode(&feature(&mut transport, ID_INFO)?)?;
+        if !(limits.max_force.is_finite()
+            && limits.max_force > 0.0
+            && limits.max_motor.is_finite()
+            && limits.max_motor > 0.0)
+        {
+            return Err(Error::Device {
+                device: id.into(),
+                message: format!("the display reports unusable limits {limits:?}"),
+            });
+        }
+        let stiffness = match cfg.finger_stiffness {
+            Some(k) if k.is_finite() && k > 0.0 => k,
+            Some(k) => {
+                return Err(Error::config(format!(
+                    "fingertip: finger_stiffness must be > 0 N/m, got {k}"
+                )));
+            }
+            None if info.finger_stiffness > 0.0 => f64::from(info.finger_stiffness),
+            None => 500.0,
+        };
+        let device_info = DeviceInfo {
+            id: id.to_owned(),
+            name: "3-cable fingertip display".into(),
+            vendor: "haptix".into(),
+            model: format!("fingertip-3rrs fw {}.{}", info.firmware.0, info.firmware.1),
+            serial: info.serial.clone(),
+            roles: Roles::CUTANEOUS,
+            capabilities: Capabilities::FORCE_OUTPUT | Capabilities::FORCE_SENSOR,
+            dof: 3,
+            limits: Limits {
+                max_force: 0.0,
+                max_velocity: 0.0,
+                max_fingertip_force: f64::from(limits.max_force),
+                workspace: Aabb::centered(Vec3::ZERO),
+            },
+        };
+        Ok(FingertipDisplay {
+            transport,
+            cfg,
+            info: device_info,
+            status: DeviceStatus::Idle,
+            stiffness,
+            limits,
+            seq: 0,
+            dt: 1e-3,
+            t: 0.0,
+            targets: [0.0; 3],
+            target: Vec3::ZERO,
+            measured_pose: Pose::default(),
+            last_state: State::default(),
+        })
+    }
+
+    /// The transport (the simulated firmware, in tests).
+    pub fn transport_mut(&mut self) -> &mut T {
+        &mut self.transport
+    }
+
+    /// The fingertip stiffness in use (N/m).
+    pub fn finger_stiffness(&self) -> f64 {
+        self.stiffness
+    }
+
+    /// The last state report.
+    pub fn last_state(&self) -> State {
+        self.last_state
+    }
+
+    fn send(&mut self, flags: u8) -> Result<()> {
+        self.seq = self.seq.wrapping_add(1);
+        let cmd = Command {
+            seq: self.seq,
+            flags,
+            targets: self.targets,
+            watchdog_ms: self.cfg.watchdog_ms,
+        };
+        self.transport.write(&cmd.encode())
+    }
+
+    fn poll(&mut self) -> Result<State> {
+        let mut buf = [0u8; REPORT_LEN];
+        if self.transport.read(&mut buf)? {
+            self.last_state = State::decode(&buf)?;
+        }
+        Ok(self.last_state)
+    }
+
+    /// Latches the display's emergency stop: the platform retracts and stays off until
+    /// [`FingertipDisplay::clear_estop`].
+    pub fn estop(&mut self) -> Result<()> {
+        self.targets = [0.0; 3];
+        self.send(CMD_ESTOP)?;
+        self.status = DeviceStatus::Faulted;
+        Ok(())
+    }
+
+    /// Clears a latched emergency stop (motors stay off until `start`).
+    pub fn clear_estop(&mut self) -> Result<()> {
+        self.targets = [0.0; 3];
+        self.send(CMD_CLEAR_ESTOP)?;
+        self.status = DeviceStatus::Idle;
+        Ok(())
+    }
+}
+
+impl<T: HidTransport> Device for FingertipDisplay<T> {
+    fn info(&self) -> &DeviceInfo {
+        &self.info
+    }
+
+    fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
+        if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
+            return Err(Error::invalid(format!(
+                "servo rate must be finite and > 0 Hz, got {servo_rate_hz}"
+            )));
+        }
+        if self.status == DeviceStatus::Faulted {
+            return Err(Error::Faulted {
+                device: self.info.id.clone(),
+                reason: "emergency stop latched; clear it first".into(),
+            });
+        }
+        self.dt = 1.0 / servo_rate_hz;
+        self.targets = [0.0; 3];
+        self.target = Vec3::ZERO;
+        self.send(CMD_ENABLE)?;
+        self.status = DeviceStatus::Running;
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<()> {
+        self.targets = [0.0; 3];
+        self.target = Vec3::ZERO;
+        if self.status != DeviceStatus::Faulted {
+            self.status = DeviceStatus::Idle;
+        }
+        self.send(0)
+    }
+
+    fn status(&self) -> DeviceStatus {
+        self.status
+    }
+
+    fn as_cutaneous(&mut self) -> Option<&mut dyn Cutaneous> {
+        Some(self)
+    }
+}
+
+impl<T: HidTransport> Cutaneous for FingertipDisplay<T> {
+    fn exchange(&mut self, command: Option<&CutaneousCommand>) -> Result<CutaneousState> {
+        if let Some(c) = command
+            && let Err(e) = c.validate()
+        {
+            self.targets = [0.0; 3];
+            self.target = Vec3::ZERO;
+            let _ = self.send(if self.status == DeviceStatus::Running {
+                CMD_ENABLE
+            } else {
+                0
+            });
+            return Err(e);
+        }
+        match self.status {
+            DeviceStatus::Running => {}
+            DeviceStatus::Idle => return Err(Error::NotStarted(self.info.id.clone())),
+            DeviceStatus::Faulted => {
+                return Err(Error::Faulted {
+                    device: self.info.id.clone(),
+                    reason: "emergency stop latched".into(),
+                });
+            }
+        }
+        let g = self.cfg.geometry;
+        if let Some(c) = command {
+            let f = haptix::units::clamp_norm(c.force, f64::from(self.limits.max_force));
+            let pose = g.pose_for_force(f, self.stiffness);
+            let angles = g.motor_angles(&pose);
+            let max = f64::from(self.limits.max_motor);
+            self.targets = angles.map(|a| a.clamp(-max, max) as f32);
+            self.target = Geometry::normal(&pose) * (self.stiffness * pose.d);
+        }
+        // Every tick sends a command, the same one when nothing changed: it feeds the watchdog.
+        self.send(CMD_ENABLE)?;
+        let state = self.poll()?;
+        if state.faults & FAULT_ESTOP != 0 {
+            self.status = DeviceStatus::Faulted;
+            return Err(Error::Faulted {
+                device: self.info.id.clone(),
+                reason: "the display's emergency stop is latched".into(),
+            });
+        }
+        let lengths = g.lengths_of_motors(state.motors.map(f64::from));
+        if let Ok(p) = g.pose_of_lengths_from(lengths, self.measured_pose) {
+            self.measured_pose = p;
+        }
+        let total: f64 = state.forces.iter().map(|f| f64::from(*f)).sum();
+        self.t += self.dt;
+        Ok(CutaneousState {
+            t: self.t,
+            force: Geometry::normal(&self.measured_pose) * total,
+            target: self.target,
+        })
+    }
+}
+
+impl<T: HidTransport> Drop for FingertipDisplay<T> {
+    fn drop(&mut self) {
+        // Retract on the way out.
+        let _ = self.stop();
+    }
+}

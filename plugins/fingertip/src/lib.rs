@@ -1,0 +1,132 @@
+//! The 3-cable wearable fingertip display (Prattichizzo, Chinello, Pacchierotti, Malvezzi, IEEE ToH
+//! 2013) as a haptix cutaneous device: [`kinematics`] (force to platform pose to cable lengths to motor
+//! angles, and back), the USB HID [`protocol`] haptix defines for it (docs/fingertip-protocol.md), a
+//! [`transport`] trait with a hidapi backend, the simulated [`firmware`] the tests run against, and the
+//! driver ([`FingertipDisplay`]), exported as the plugin `fingertip`.
+//!
+//! Open `sim` for the simulated display, or `hid:<hidraw path>` (see `enumerate`) for a real one.
+//! Configuration (TOML): `finger_stiffness` (N/m; default the device's calibration), `watchdog_ms`
+//! (default 50); for `sim`, `sim_finger_stiffness` (the simulated user's, N/m, 500) and `sim_max_force`
+//! (N, 5).
+
+use std::ffi::CStr;
+use std::path::Path;
+
+use haptix::plugin::{DeviceDescriptor, ExportPlugin, Plugin};
+use haptix::{Device, Error, Result, Roles};
+use serde::Deserialize;
+
+mod device;
+pub mod firmware;
+pub mod kinematics;
+pub mod protocol;
+pub mod transport;
+
+pub use device::{DriverConfig, FingertipDisplay};
+
+/// The plugin configuration.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+struct Config {
+    finger_stiffness: Option<f64>,
+    watchdog_ms: Option<u16>,
+    sim_finger_stiffness: Option<f64>,
+    sim_max_force: Option<f64>,
+}
+
+/// The fingertip display plugin.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct FingertipPlugin;
+
+impl FingertipPlugin {
+    /// Opens the simulated display with its configuration, typed (for programs linking this crate).
+    pub fn open_sim(
+        cfg: DriverConfig,
+        firmware: firmware::FirmwareConfig,
+        period: f64,
+    ) -> Result<FingertipDisplay<firmware::SimTransport>> {
+        FingertipDisplay::open(firmware::SimTransport::new(firmware, period), "sim", cfg)
+    }
+}
+
+impl Plugin for FingertipPlugin {
+    fn name(&self) -> &str {
+        "fingertip"
+    }
+
+    fn version(&self) -> &str {
+        env!("CARGO_PKG_VERSION")
+    }
+
+    fn enumerate(&self) -> Result<Vec<DeviceDescriptor>> {
+        let mut out = vec![DeviceDescriptor {
+            id: "sim".into(),
+            name: "3-cable fingertip display (simulated firmware)".into(),
+            roles: Roles::CUTANEOUS,
+        }];
+        #[cfg(feature = "hid")]
+        if let Ok(list) = transport::HidapiTransport::list() {
+            for (path, serial) in list {
+                out.push(DeviceDescriptor {
+                    id: format!("hid:{path}"),
+                    name: format!("3-cable fingertip display {serial}"),
+                    roles: Roles::CUTANEOUS,
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    fn open(&self, device_id: &str, config: &str) -> Result<Box<dyn Device>> {
+        let c: Config =
+            toml::from_str(config).map_err(|e| Error::config(format!("fingertip: {e}")))?;
+        let drv = DriverConfig {
+            finger_stiffness: c.finger_stiffness,
+            watchdog_ms: c.watchdog_ms.unwrap_or(50),
+            ..DriverConfig::default()
+        };
+        if device_id == "sim" {
+            let mut fw = firmware::FirmwareConfig::default();
+            if let Some(k) = c.sim_finger_stiffness {
+                if !(k.is_finite() && k > 0.0) {
+                    return Err(Error::config(
+                        "fingertip: sim_finger_stiffness must be > 0 N/m",
+                    ));
+                }
+                fw.finger_stiffness = k;
+            }
+            if let Some(f) = c.sim_max_force {
+                if !(f.is_finite() && f > 0.0) {
+                    return Err(Error::config("fingertip: sim_max_force must be > 0 N"));
+                }
+                fw.max_force = f;
+            }
+            return Ok(Box::new(Self::open_sim(drv, fw, 1e-3)?));
+        }
+        #[cfg(feature = "hid")]
+        if let Some(path) = device_id.strip_prefix("hid:") {
+            return Ok(Box::new(FingertipDisplay::open(
+                transport::HidapiTransport::open(path)?,
+                device_id,
+                drv,
+            )?));
+        }
+        Err(Error::NotFound(format!(
+            "fingertip has no device `{device_id}` (it has `sim` and `hid:<path>`)"
+        )))
+    }
+}
+
+impl ExportPlugin for FingertipPlugin {
+    const NAME: &'static CStr = c"fingertip";
+    const VERSION: &'static CStr = {
+        match CStr::from_bytes_with_nul(concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes()) {
+            Ok(v) => v,
+            Err(_) => panic!("version contains NUL"),
+        }
+    };
+
+    fn init(_plugin_dir: Option<&Path>) -> Result<Self> {
+        Ok(FingertipPlugin)
+    }
+}

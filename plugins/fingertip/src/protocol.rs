@@ -1,0 +1,303 @@
+//! The USB HID protocol of the fingertip display, defined by haptix (docs/fingertip-protocol.md).
+//!
+//! Every report is 64 bytes, little-endian: byte 0 the report id, bytes 1-2 a sequence number, then
+//! the payload, and bytes 62-63 a CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF; `CRC_16_IBM_3740`)
+//! over bytes 0-61. Output report 1 "command" (host to device), input report 2 "state" (device to
+//! host), feature report 3 "limits", feature report 4 "info".
+
+use haptix::{Error, Result};
+
+/// Length of every report.
+pub const REPORT_LEN: usize = 64;
+/// The command report.
+pub const ID_COMMAND: u8 = 1;
+/// The state report.
+pub const ID_STATE: u8 = 2;
+/// The limits feature report.
+pub const ID_LIMITS: u8 = 3;
+/// The info feature report.
+pub const ID_INFO: u8 = 4;
+
+/// Command flag: motors enabled (otherwise the platform retracts and motors are off).
+pub const CMD_ENABLE: u8 = 1;
+/// Command flag: emergency stop (latches until `CMD_CLEAR_ESTOP`).
+pub const CMD_ESTOP: u8 = 2;
+/// Command flag: clear a latched emergency stop (only honoured with `CMD_ENABLE` off).
+pub const CMD_CLEAR_ESTOP: u8 = 4;
+
+/// Fault bit: the watchdog expired; the platform was retracted.
+pub const FAULT_WATCHDOG: u16 = 1;
+/// Fault bit: the emergency stop is latched.
+pub const FAULT_ESTOP: u16 = 2;
+/// Fault bit: a target exceeded the force limit and was clamped.
+pub const FAULT_OVER_FORCE: u16 = 4;
+/// Fault bit: a target exceeded the travel limit and was clamped.
+pub const FAULT_OVER_TRAVEL: u16 = 8;
+/// Fault bit: the last report had a bad CRC and was dropped.
+pub const FAULT_BAD_CRC: u16 = 16;
+/// Fault bit: the last command had an old or repeated sequence number and was dropped.
+pub const FAULT_BAD_SEQUENCE: u16 = 32;
+
+const CRC: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
+
+/// The CRC of a report's first 62 bytes.
+pub fn crc(report: &[u8; REPORT_LEN]) -> u16 {
+    CRC.checksum(&report[..62])
+}
+
+fn seal(mut r: [u8; REPORT_LEN]) -> [u8; REPORT_LEN] {
+    let c = crc(&r);
+    r[62..64].copy_from_slice(&c.to_le_bytes());
+    r
+}
+
+fn check(r: &[u8; REPORT_LEN], id: u8) -> Result<()> {
+    if r[0] != id {
+        return Err(Error::invalid(format!(
+            "expected report {id}, got {}",
+            r[0]
+        )));
+    }
+    let got = u16::from_le_bytes([r[62], r[63]]);
+    if got != crc(r) {
+        return Err(Error::invalid(format!(
+            "report {id}: bad CRC {got:#06x}, expected {:#06x}",
+            crc(r)
+        )));
+    }
+    Ok(())
+}
+
+fn f32_at(r: &[u8], at: usize) -> f32 {
+    f32::from_le_bytes([r[at], r[at + 1], r[at + 2], r[at + 3]])
+}
+
+/// Whether `seq` is newer than `last` in u16 serial-number arithmetic (RFC 1982).
+pub fn newer(seq: u16, last: u16) -> bool {
+    seq != last && seq.wrapping_sub(last) < 0x8000
+}
+
+/// Output report 1: what the motors should do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Sequence number, increasing by one per command (wrapping).
+    pub seq: u16,
+    /// `CMD_*` bits.
+    pub flags: u8,
+    /// Motor targets (rad from rest), one per cable.
+    pub targets: [f32; 3],
+    /// Watchdog (ms): without a valid command for this long the platform retracts. 0: firmware default
+    /// of 50 ms.
+    pub watchdog_ms: u16,
+}
+
+impl Command {
+    /// Bytes: 0 id, 1-2 seq, 3 flags, 4-15 three f32 targets, 16-17 watchdog ms, 62-63 CRC.
+    pub fn encode(&self) -> [u8; REPORT_LEN] {
+        let mut r = [0u8; REPORT_LEN];
+        r[0] = ID_COMMAND;
+        r[1..3].copy_from_slice(&self.seq.to_le_bytes());
+        r[3] = self.flags;
+        for (i, t) in self.targets.iter().enumerate() {
+            r[4 + 4 * i..8 + 4 * i].copy_from_slice(&t.to_le_bytes());
+        }
+        r[16..18].copy_from_slice(&self.watchdog_ms.to_le_bytes());
+        seal(r)
+    }
+
+    /// Parses and checks a command report; non-finite targets are an error.
+    pub fn decode(r: &[u8; REPORT_LEN]) -> Result<Command> {
+        check(r, ID_COMMAND)?;
+        let targets = [f32_at(r, 4), f32_at(r, 8), f32_at(r, 12)];
+        if targets.iter().any(|t| !t.is_finite()) {
+            return Err(Error::NotFinite("fingertip motor target"));
+        }
+        Ok(Command {
+            seq: u16::from_le_bytes([r[1], r[2]]),
+            flags: r[3],
+            targets,
+            watchdog_ms: u16::from_le_bytes([r[16], r[17]]),
+        })
+    }
+}
+
+/// Input report 2: what the device is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    /// The device's own counter of state reports.
+    pub seq: u16,
+    /// The sequence number of the last command the device accepted.
+    pub ack: u16,
+    /// Device time (us, wrapping).
+    pub time_us: u32,
+    /// `FAULT_*` bits.
+    pub faults: u16,
+    /// Motor positions (rad from rest).
+    pub motors: [f32; 3],
+    /// The three force sensors near the platform vertices (N, along the platform normal).
+    pub forces: [f32; 3],
+}
+
+impl State {
+    /// Bytes: 0 id, 1-2 seq, 3-4 ack, 5-8 time us, 9-10 faults, 11-22 motors, 23-34 forces, 62-63 CRC.
+    pub fn encode(&self) -> [u8; REPORT_LEN] {
+        let mut r = [0u8; REPORT_LEN];
+        r[0] = ID_STATE;
+        r[1..3].copy_from_slice(&self.seq.to_le_bytes());
+        r[3..5].copy_from_slice(&self.ack.to_le_bytes());
+        r[5..9].copy_from_slice(&self.time_us.to_le_bytes());
+        r[9..11].copy_from_slice(&self.faults.to_le_bytes());
+        for i in 0..3 {
+            r[11 + 4 * i..15 + 4 * i].copy_from_slice(&self.motors[i].to_le_bytes());
+            r[23 + 4 * i..27 + 4 * i].copy_from_slice(&self.forces[i].to_le_bytes());
+        }
+        seal(r)
+    }
+
+    /// Parses and checks a state report.
+    pub fn decode(r: &[u8; REPORT_LEN]) -> Result<State> {
+        check(r, ID_STATE)?;
+        Ok(State {
+            seq: u16::from_le_bytes([r[1], r[2]]),
+            ack: u16::from_le_bytes([r[3], r[4]]),
+            time_us: u32::from_le_bytes([r[5], r[6], r[7], r[8]]),
+            faults: u16::from_le_bytes([r[9], r[10]]),
+            motors: [f32_at(r, 11), f32_at(r, 15), f32_at(r, 19)],
+            forces: [f32_at(r, 23), f32_at(r, 27), f32_at(r, 31)],
+        })
+    }
+}
+
+/// Feature report 3: the firmware's limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Largest force on the finger pad (N).
+    pub max_force: f32,
+    /// Largest motor angle (rad) either way: the travel limit.
+    pub max_motor: f32,
+}
+
+impl Limits {
+    /// Bytes: 0 id, 1-2 zero, 3-6 max force, 7-10 max motor angle, 62-63 CRC.
+    pub fn encode(&self) -> [u8; REPORT_LEN] {
+        let mut r = [0u8; REPORT_LEN];
+        r[0] = ID_LIMITS;
+        r[3..7].copy_from_slice(&self.max_force.to_le_bytes());
+        r[7..11].copy_from_slice(&self.max_motor.to_le_bytes());
+        seal(r)
+    }
+
+    /// Parses and checks a limits report.
+    pub fn decode(r: &[u8; REPORT_LEN]) -> Result<Limits> {
+        check(r, ID_LIMITS)?;
+        Ok(Limits {
+            max_force: f32_at(r, 3),
+            max_motor: f32_at(r, 7),
+        })
+    }
+}
+
+/// Feature report 4: who the device is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Info {
+    /// Firmware version (major, minor).
+    pub firmware: (u8, u8),
+    /// Serial number (ASCII, up to 16 bytes).
+    pub serial: String,
+    /// The user's calibrated fingertip stiffness (N/m), or 0 when not calibrated.
+    pub finger_stiffness: f32,
+}
+
+impl Info {
+    /// Bytes: 0 id, 1-2 zero, 3 major, 4 minor, 5-20 serial (NUL-padded), 21-24 stiffness, 62-63 CRC.
+    pub fn encode(&self) -> [u8; REPORT_LEN] {
+        let mut r = [0u8; REPORT_LEN];
+        r[0] = ID_INFO;
+        r[3] = self.firmware.0;
+        r[4] = self.firmware.1;
+        let s = self.serial.as_bytes();
+        let n = s.len().min(16);
+        r[5..5 + n].copy_from_slice(&s[..n]);
+        r[21..25].copy_from_slice(&self.finger_stiffness.to_le_bytes());
+        seal(r)
+    }
+
+    /// Parses and checks an info report.
+    pub fn decode(r: &[u8; REPORT_LEN]) -> Result<Info> {
+        check(r, ID_INFO)?;
+        let serial: Vec<u8> = r[5..21].iter().copied().take_while(|b| *b != 0).collect();
+        Ok(Info {
+            firmware: (r[3], r[4]),
+            serial: String::from_utf8(serial).map_err(|_| Error::invalid("serial is not ASCII"))?,
+            finger_stiffness: f32_at(r, 21),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reports_round_trip_and_corruption_is_caught() {
+        let c = Command {
+            seq: 65535,
+            flags: CMD_ENABLE,
+            targets: [0.5, -0.25, 1.0],
+            watchdog_ms: 20,
+        };
+        let r = c.encode();
+        assert_eq!(Command::decode(&r).unwrap(), c);
+        for i in [0usize, 2, 5, 17, 61, 62, 63] {
+            let mut bad = r;
+            bad[i] ^= 0x10;
+            assert!(Command::decode(&bad).is_err(), "byte {i}");
+        }
+        let s = State {
+            seq: 3,
+            ack: 9,
+            time_us: 123_456,
+            faults: FAULT_ESTOP,
+            motors: [1.0, 2.0, 3.0],
+            forces: [0.1, 0.2, 0.3],
+        };
+        assert_eq!(State::decode(&s.encode()).unwrap(), s);
+        assert!(
+            State::decode(&c.encode()).is_err(),
+            "a command is not a state"
+        );
+        let l = Limits {
+            max_force: 5.0,
+            max_motor: 3.0,
+        };
+        assert_eq!(Limits::decode(&l.encode()).unwrap(), l);
+        let info = Info {
+            firmware: (1, 2),
+            serial: "FT-0042".into(),
+            finger_stiffness: 500.0,
+        };
+        assert_eq!(Info::decode(&info.encode()).unwrap(), info);
+        // The CRC of the standard check string "123456789" is 0x29B1 for CCITT-FALSE.
+        assert_eq!(CRC.checksum(b"123456789"), 0x29B1);
+    }
+
+    #[test]
+    fn sequence_numbers_wrap() {
+        assert!(newer(1, 0) && newer(0, 65535) && newer(100, 65500));
+        assert!(!newer(5, 5) && !newer(4, 5) && !newer(65535, 0));
+    }
+
+    #[test]
+    fn non_finite_targets_are_refused() {
+        let c = Command {
+            seq: 1,
+            flags: CMD_ENABLE,
+            targets: [f32::NAN, 0.0, 0.0],
+            watchdog_ms: 20,
+        };
+        assert_eq!(
+            Command::decode(&c.encode()).unwrap_err().kind(),
+            haptix::ErrorKind::NotFinite
+        );
+    }
+}
