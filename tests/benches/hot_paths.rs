@@ -200,7 +200,8 @@ fn tick(c: &mut Criterion) {
     // The predictive pipelines and the spring-adaptor baseline, master + slave.
     let dt = DT;
     let map = FrameMap::IDENTITY;
-    let predictive: [(&str, Box<dyn MasterHalf>, Box<dyn SlaveHalf>); 3] = [
+    type Halves = (&'static str, Box<dyn MasterHalf>, Box<dyn SlaveHalf>);
+    let predictive: [Halves; 3] = [
         (
             "tick/spring_adaptor_master_slave",
             Box::new(SpringAdaptorMaster::new(SpringAdaptorConfig::default(), dt).expect("spring")),
@@ -439,6 +440,92 @@ fn config() -> Criterion {
 criterion_group! {
     name = hot_paths;
     config = config();
-    targets = device, tick, servo, channel, predictive, metrics
+    targets = device, tick, servo, channel, predictive, metrics, c_api
 }
 criterion_main!(hot_paths);
+
+/// One device read + write (one exchange) through the host C API of `libhaptix.so` (loaded from this
+/// profile's target folder: `cargo build --release -p haptix-c` first) against the same through Rust,
+/// on the built-in sim master. Skipped, with a message, when the library is missing.
+fn c_api(c: &mut Criterion) {
+    use haptix::abi::{HAPTIX_STATUS_OK, haptix_master_command, haptix_master_state};
+    use std::ffi::{c_char, c_void};
+
+    type New = unsafe extern "C" fn(*mut *mut c_void) -> u32;
+    type Open = unsafe extern "C" fn(
+        *const c_void,
+        *const c_char,
+        *const c_char,
+        *const c_char,
+        *mut *mut c_void,
+    ) -> u32;
+    type Start = unsafe extern "C" fn(*mut c_void, f64) -> u32;
+    type Exchange = unsafe extern "C" fn(
+        *mut c_void,
+        *const haptix_master_command,
+        *mut haptix_master_state,
+    ) -> u32;
+    type Free = unsafe extern "C" fn(*mut c_void);
+
+    let mut rust = started(haptix_sim::SimPlugin.open("master", "").expect("open"));
+    exchange_bench(c, "c_api/exchange_rust", rust.as_mut());
+
+    let path = haptix_tests::artifact_dir().join(format!(
+        "{}haptix{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    ));
+    if !path.is_file() {
+        println!(
+            "skipping c_api/exchange_c: {} is missing (`cargo build --release -p haptix-c`)",
+            path.display()
+        );
+        return;
+    }
+    // SAFETY: libhaptix is this workspace's C API library; loading it runs no initialisers of note.
+    let lib = unsafe { libloading::Library::new(&path) }.expect("load libhaptix");
+    // SAFETY: the symbols have these signatures in haptix.h.
+    let (new, open, start, exchange, dev_free, reg_free) = unsafe {
+        (
+            *lib.get::<New>(b"haptix_registry_new\0").unwrap(),
+            *lib.get::<Open>(b"haptix_registry_open\0").unwrap(),
+            *lib.get::<Start>(b"haptix_device_start\0").unwrap(),
+            *lib.get::<Exchange>(b"haptix_master_exchange\0").unwrap(),
+            *lib.get::<Free>(b"haptix_device_free\0").unwrap(),
+            *lib.get::<Free>(b"haptix_registry_free\0").unwrap(),
+        )
+    };
+    let (mut reg, mut dev) = (std::ptr::null_mut(), std::ptr::null_mut());
+    // SAFETY: valid out-pointers and NUL-terminated strings, as the C API asks.
+    unsafe {
+        assert_eq!(new(&mut reg), HAPTIX_STATUS_OK);
+        assert_eq!(
+            open(
+                reg,
+                c"sim".as_ptr(),
+                c"master".as_ptr(),
+                c"".as_ptr(),
+                &mut dev
+            ),
+            HAPTIX_STATUS_OK
+        );
+        assert_eq!(start(dev, 1000.0), HAPTIX_STATUS_OK);
+    }
+    let command = haptix_master_command {
+        force: Vec3::new(0.0, 0.0, 0.5).into(),
+    };
+    let mut state = haptix_master_state::default();
+    c.bench_function("c_api/exchange_c", |b| {
+        b.iter(|| {
+            // SAFETY: a started device from `open`, valid command and state pointers.
+            let s = unsafe { exchange(dev, black_box(&command), &mut state) };
+            assert_eq!(s, HAPTIX_STATUS_OK);
+            black_box(&state);
+        })
+    });
+    // SAFETY: freed once each, device first.
+    unsafe {
+        dev_free(dev);
+        reg_free(reg);
+    }
+}
