@@ -109,14 +109,6 @@ struct haptix_device;
 // Slave command mode: apply `force`.
 #define HAPTIX_SLAVE_FORCE 2
 
-// Below this magnitude a simulated or filtered quantity is zero.
-//
-// States that decay geometrically toward zero (a filter fed zeros, a damped integrator at rest)
-// reach subnormal numbers after a few thousand ticks, and on x86 every operation on a subnormal
-// costs about a hundred cycles: a tick of the predictive pipeline on the sim devices became six
-// times slower after 20 s. Integrators and filters flush below this.
-#define TINY 1e-200
-
 // A device opened by the host (`haptix_registry_open`). Opaque; freed by `haptix_device_free`.
 // (`haptix_device` is the other side of the ABI: the struct a plugin hands to the host.)
 //

@@ -48,3 +48,74 @@ fn every_name_is_prefixed() {
         }
     }
 }
+
+/// In C a function cannot share its name with a type (`haptix_device_info` the struct and a function
+/// of that name do not compile together), and cbindgen does not check it.
+#[test]
+fn no_function_is_named_like_a_type() {
+    let header =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("include/haptix.h"))
+            .unwrap();
+    let mut types = std::collections::HashSet::new();
+    let mut functions = Vec::new();
+    for line in header.lines() {
+        if let Some(rest) = line.strip_prefix("typedef struct ") {
+            types.insert(
+                rest.split_whitespace()
+                    .next()
+                    .unwrap()
+                    .trim_end_matches(';'),
+            );
+        } else if let Some(rest) = line.strip_prefix("} ") {
+            types.insert(rest.trim_end_matches(';'));
+        } else if line.starts_with("typedef ") {
+            if let Some(name) = line.trim_end_matches(';').split_whitespace().last() {
+                types.insert(name);
+            }
+        } else if !line.starts_with([' ', '#', '/', '}', '\t'])
+            && let Some(open) = line.find('(')
+        {
+            let name = line[..open].split_whitespace().last().unwrap_or("");
+            functions.push(name.trim_start_matches('*'));
+        }
+    }
+    assert!(functions.len() > 30, "found only {functions:?}");
+    assert!(types.contains("haptix_device_info") && types.contains("haptix_servo_stats"));
+    for f in functions {
+        assert!(
+            !types.contains(f),
+            "function {f} in haptix.h has the name of a type: C rejects it"
+        );
+    }
+}
+
+/// Every function of the C API says which thread may call it: `[main]`, `[servo]` or `[any]`.
+#[test]
+fn every_function_has_a_thread_tag() {
+    let header =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("include/haptix.h"))
+            .unwrap();
+    let mut comment = String::new();
+    let mut n = 0;
+    for line in header.lines() {
+        if let Some(c) = line.strip_prefix("//") {
+            comment.push_str(c);
+            continue;
+        }
+        if !line.starts_with([' ', '#', '}', '\t'])
+            && !line.starts_with("typedef")
+            && let Some(open) = line.find('(')
+        {
+            let name = line[..open].split_whitespace().last().unwrap_or("");
+            assert!(
+                ["`[main]`", "`[servo]`", "`[any]`"]
+                    .iter()
+                    .any(|t| comment.contains(t)),
+                "{name} in haptix.h has no thread tag in its documentation"
+            );
+            n += 1;
+        }
+        comment.clear();
+    }
+    assert!(n > 30, "found only {n} functions");
+}

@@ -429,6 +429,30 @@ fn metrics(c: &mut Criterion) {
     );
 }
 
+fn fingertip(c: &mut Criterion) {
+    use haptix_fingertip::kinematics::Geometry;
+    use haptix_fingertip::protocol::{CMD_ENABLE, Command};
+    // One tick's command computation of the fingertip display: force to pose, cable lengths, motor
+    // angles, and the sealed 64-byte report.
+    let g = Geometry::default();
+    let mut k = 0u16;
+    c.bench_function("fingertip/command", |b| {
+        b.iter(|| {
+            k = k.wrapping_add(1);
+            let f = Vec3::new(0.2 * f64::from(k % 7) / 7.0, -0.1, 1.0 + f64::from(k % 5) * 0.1);
+            let pose = g.pose_for_force(black_box(f), 500.0);
+            let angles = g.motor_angles(&pose).map(|a| a as f32);
+            black_box(Command { seq: k, flags: CMD_ENABLE, targets: angles, watchdog_ms: 50 }.encode())
+        })
+    });
+    // And the forward kinematics the driver runs on the state report (warm-started).
+    let pose = g.pose_for_force(Vec3::new(0.2, -0.1, 1.0), 500.0);
+    let lengths = g.cable_lengths(&pose);
+    c.bench_function("fingertip/forward_kinematics", |b| {
+        b.iter(|| black_box(g.pose_of_lengths_from(black_box(lengths), pose).ok()))
+    });
+}
+
 fn config() -> Criterion {
     // About 3 s a benchmark: the whole run stays well under two minutes on two cores.
     Criterion::default()
@@ -440,7 +464,7 @@ fn config() -> Criterion {
 criterion_group! {
     name = hot_paths;
     config = config();
-    targets = device, tick, servo, channel, predictive, metrics, c_api
+    targets = device, tick, servo, channel, predictive, metrics, c_api, fingertip
 }
 criterion_main!(hot_paths);
 

@@ -9,6 +9,12 @@
 
 static int checks = 0;
 
+static uint32_t never_called(void *user, const haptix_tick *tick) {
+    (void)user;
+    (void)tick;
+    return HAPTIX_TICK_STOP;
+}
+
 #define EXPECT(call, want)                                                                   \
     do {                                                                                     \
         haptix_status got_ = (call);                                                         \
@@ -34,6 +40,7 @@ int main(void) {
     haptix_cutaneous_state cs;
     haptix_device_info info;
     haptix_servo_config scfg;
+    haptix_servo *servo = NULL;
     haptix_needle_config ncfg;
     haptix_needle_result nres;
     uint32_t status = 99;
@@ -127,6 +134,8 @@ int main(void) {
     /* Configurations: struct_size and ranges. */
     EXPECT(haptix_servo_config_default(&scfg), HAPTIX_STATUS_OK);
     scfg.rate_hz = -1.0;
+    EXPECT(haptix_servo_new(&scfg, never_called, NULL, &servo), HAPTIX_STATUS_INVALID_ARGUMENT);
+    if (servo != NULL) { printf("FAIL: servo written on failure\n"); return 1; }
     EXPECT(haptix_servo_simulate(-1.0, 10, NULL, NULL, NULL), HAPTIX_STATUS_NULL_POINTER);
     EXPECT(haptix_needle_config_default(&ncfg), HAPTIX_STATUS_OK);
     ncfg.struct_size = 3;

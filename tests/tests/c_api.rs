@@ -1,0 +1,485 @@
+//! The host C API from C and C++ programs: the examples of bindings-c/examples and the programs of
+//! tests/c are compiled at test time (C with `-std=c99 -Wall -Wextra -Werror -pedantic`, C++ with
+//! `-std=c++17 -Wall -Wextra -Werror`), linked against both `libhaptix.so` and `libhaptix.a` of this
+//! build profile, run, and their printed numbers checked. The installed package (install.sh,
+//! pkg-config, CMake) is built and used from a temporary prefix.
+//!
+//! `libhaptix.so` and `libhaptix.a` come from `cargo build --workspace` (the README's test command).
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::SystemTime;
+
+use haptix_tests::{artifact_dir, doc_c_plugin};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Link {
+    Shared,
+    Static,
+}
+
+const BOTH: [Link; 2] = [Link::Shared, Link::Static];
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+fn newest_source(dirs: &[&str]) -> Option<(SystemTime, PathBuf)> {
+    let mut newest: Option<(SystemTime, PathBuf)> = None;
+    let mut stack: Vec<PathBuf> = dirs.iter().map(|d| root().join(d)).collect();
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|x| x == "rs")
+                && let Ok(t) = e.metadata().and_then(|m| m.modified())
+                && newest.as_ref().is_none_or(|(n, _)| t > *n)
+            {
+                newest = Some((t, path));
+            }
+        }
+    }
+    newest
+}
+
+/// `target/<profile>/libhaptix.{so,a}`, checked present and newer than their sources.
+fn library(link: Link) -> PathBuf {
+    let name = match link {
+        Link::Shared => format!(
+            "{}haptix{}",
+            std::env::consts::DLL_PREFIX,
+            std::env::consts::DLL_SUFFIX
+        ),
+        Link::Static => "libhaptix.a".to_string(),
+    };
+    let p = artifact_dir().join(name);
+    assert!(
+        p.is_file(),
+        "{} is missing: build the workspace first (`cargo build --workspace`, part of the README's test command)",
+        p.display()
+    );
+    let built = std::fs::metadata(&p).and_then(|m| m.modified()).unwrap();
+    if let Some((t, src)) = newest_source(&["bindings-c/src", "sdk/src", "plugins/sim/src"]) {
+        assert!(
+            t <= built,
+            "{} is older than {}: rebuild with `cargo build --workspace` (the README's test command does)",
+            p.display(),
+            src.display()
+        );
+    }
+    p
+}
+
+fn compiler(cpp: bool) -> Command {
+    let c = cc::Build::new()
+        .cargo_metadata(false)
+        .cargo_warnings(false)
+        .target(env!("HAPTIX_TEST_TARGET"))
+        .host(env!("HAPTIX_TEST_HOST"))
+        .opt_level(0)
+        .cpp(cpp)
+        .get_compiler();
+    let mut cmd = Command::new(c.path());
+    if cpp {
+        cmd.args(["-std=c++17", "-Wall", "-Wextra", "-Werror"]);
+    } else {
+        cmd.args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]);
+    }
+    cmd
+}
+
+/// Compiles one C (`.c`) or C++ (`.cpp`) program against haptix.h (and haptix.hpp), linked to the
+/// shared or the static library.
+fn build(src: &Path, link: Link, dir: &Path) -> PathBuf {
+    let cpp = src.extension().is_some_and(|e| e == "cpp");
+    let stem = src.file_stem().unwrap().to_string_lossy();
+    let exe = dir.join(format!("{stem}{}_{link:?}", if cpp { "_cpp" } else { "" }));
+    let mut cmd = compiler(cpp);
+    cmd.arg("-I").arg(root().join("bindings-c/include"));
+    cmd.arg(src).arg("-o").arg(&exe);
+    let lib = library(link);
+    match link {
+        Link::Shared => {
+            let dir = lib.parent().unwrap();
+            cmd.arg("-L").arg(dir).arg("-lhaptix");
+            cmd.arg(format!("-Wl,-rpath,{}", dir.display()));
+        }
+        // What a static libhaptix needs from the system on glibc (see docs/c-api.md).
+        Link::Static => {
+            cmd.arg(&lib).args(["-lpthread", "-ldl", "-lm"]);
+        }
+    }
+    cmd.arg("-lm");
+    let out = cmd.output().expect("run the C compiler");
+    assert!(
+        out.status.success(),
+        "compiling {} ({link:?}) failed:\n{cmd:?}\n{}",
+        src.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    exe
+}
+
+/// Runs a program; asserts it succeeded; returns its stdout.
+fn run(exe: &Path, args: &[&str], envs: &[(&str, &Path)]) -> String {
+    let mut cmd = Command::new(exe);
+    cmd.args(args).env_remove("HAPTIX_PLUGIN_PATH");
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().expect("run the program");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{} {args:?} failed ({}):\n{stdout}\n{}",
+        exe.display(),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+/// The number after `key` on the line that starts with it.
+fn value(output: &str, key: &str) -> f64 {
+    output
+        .lines()
+        .find_map(|l| {
+            let mut w = l.split_whitespace();
+            (w.next() == Some(key)).then(|| w.next().map(|v| v.parse::<f64>()))
+        })
+        .flatten()
+        .unwrap_or_else(|| panic!("no `{key} <number>` line in:\n{output}"))
+        .unwrap_or_else(|e| panic!("`{key}`: {e} in:\n{output}"))
+}
+
+/// A skip message that shows in the test command's output: written to the process's stderr directly,
+/// past the test harness's capture of `println!`.
+fn skip(why: &str) {
+    let _ = writeln!(std::io::stderr(), "SKIPPED (c_api): {why}");
+}
+
+fn example(name: &str) -> PathBuf {
+    root().join("bindings-c/examples").join(name)
+}
+
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().expect("temporary folder")
+}
+
+#[test]
+fn list_devices_example_lists_the_sim_devices_and_the_c_plugin() {
+    let dir = tmp();
+    let plugins = doc_c_plugin().parent().unwrap().to_path_buf();
+    for link in BOTH {
+        let exe = build(&example("list_devices.c"), link, dir.path());
+        let out = run(&exe, &[], &[]);
+        assert!(out.starts_with("haptix 0.1.0\n"), "{out}");
+        assert!(out.contains("plugin sim 0.1.0 (built-in)"), "{out}");
+        for id in ["master", "slave", "fingertip", "master-fingertip"] {
+            assert!(out.contains(&format!("  device {id} ")), "{id}: {out}");
+        }
+        assert!(out.contains(
+            "device master \"Simulated master handle\" roles=master  max_force=12.000 N"
+        ));
+        // The documented C plugin, found by discovery on HAPTIX_PLUGIN_PATH.
+        let out = run(&exe, &[], &[("HAPTIX_PLUGIN_PATH", &plugins)]);
+        assert!(out.contains("plugin spring-c 1.0.0 ("), "{out}");
+        assert!(
+            out.contains("device handle ") && out.contains("max_force=2.000 N"),
+            "{out}"
+        );
+        assert!(out.contains("serial=C-0001"), "{out}");
+    }
+}
+
+#[test]
+fn needle_example_reports_a_passive_trial_with_millimetre_penetration() {
+    let dir = tmp();
+    for link in BOTH {
+        let exe = build(&example("needle.c"), link, dir.path());
+        let out = run(&exe, &[], &[]);
+        // Experiment 2 (0.2 s each way, KC, two-layer): the operator punctures once, stops within
+        // millimetres past the constraint, and the loop generates no energy.
+        let pen = value(&out, "peak_penetration_mm");
+        assert!(pen > 0.1 && pen < 5.0, "penetration {pen} mm\n{out}");
+        assert_eq!(value(&out, "punctures"), 1.0, "{out}");
+        assert_eq!(value(&out, "ended_by_operator"), 1.0, "{out}");
+        let t = value(&out, "completion_time_s");
+        let stop = value(&out, "stopped_at_s");
+        assert!(stop > 1.0 && stop < t && t < 10.0, "{out}");
+        assert_eq!(value(&out, "ticks"), (t * 1000.0).round() + 1.0, "{out}");
+        assert!(value(&out, "energy_generated_J") < 1e-3, "{out}");
+        // Without delay the same subject feels the constraint sooner.
+        let quick = run(&exe, &["0.001", "KC"], &[]);
+        let pen_quick = value(&quick, "peak_penetration_mm");
+        assert!(pen_quick > 0.0 && pen_quick < 5.0, "{quick}");
+    }
+}
+
+/// The wall loop's equilibrium: the hand (200 N/m toward -20 mm) against the wall (2000 N/m at
+/// -10 mm): z = (200 * -20 + 2000 * -10) / 2200 = -10.909 mm, wall force 2000 * 0.909 mm = 1.818 N.
+fn assert_at_the_wall(out: &str) {
+    assert_eq!(value(out, "calls"), 1000.0, "{out}");
+    let z = value(out, "final_z_mm");
+    assert!(
+        (value(out, "expected_z_mm") + 10.9091).abs() < 1e-3,
+        "{out}"
+    );
+    assert!((z + 10.9091).abs() < 0.01, "final z {z} mm\n{out}");
+    let f = value(out, "wall_force_N");
+    assert!((f - 1.8182).abs() < 0.01, "wall force {f} N\n{out}");
+}
+
+#[test]
+fn wall_example_in_c_settles_at_the_wall_on_the_servo_thread() {
+    let dir = tmp();
+    for link in BOTH {
+        let exe = build(&example("wall.c"), link, dir.path());
+        let out = run(&exe, &[], &[]);
+        assert_at_the_wall(&out);
+        assert!(out.contains("mode servo"), "{out}");
+        assert_eq!(value(&out, "ticks"), 1000.0, "{out}");
+        // It entered the wall and overshot a little (the hand has momentum), by under 2 mm.
+        let deepest = value(&out, "deepest_z_mm");
+        assert!(deepest < -10.92 && deepest > -12.9, "{out}");
+        let sim = run(&exe, &["simulate"], &[]);
+        assert_at_the_wall(&sim);
+        // The sim advances by one period per exchange: real time and simulated time agree.
+        assert_eq!(
+            value(&sim, "deepest_z_mm"),
+            deepest,
+            "servo:\n{out}\nsimulate:\n{sim}"
+        );
+    }
+}
+
+#[test]
+fn wall_example_in_cpp_settles_at_the_wall_with_the_raii_wrapper() {
+    let dir = tmp();
+    for link in BOTH {
+        let exe = build(&example("wall.cpp"), link, dir.path());
+        let out = run(&exe, &[], &[]);
+        assert_at_the_wall(&out);
+        assert_eq!(value(&out, "ticks"), 1000.0, "{out}");
+        // A second stop is a status (HAPTIX_STATUS_NOT_STARTED), thrown as haptix::error.
+        assert_eq!(value(&out, "second_stop_status"), 7007.0, "{out}");
+    }
+}
+
+#[test]
+fn null_bad_utf8_wrong_role_and_life_cycle_give_the_documented_statuses() {
+    let dir = tmp();
+    let src = root().join("tests/c/host_statuses.c");
+    for link in BOTH {
+        let exe = build(&src, link, dir.path());
+        let out = run(&exe, &[], &[]);
+        assert!(out.contains("all 57 checks passed"), "{out}");
+        assert_eq!(value(&out, "name_len"), 3.0, "{out}");
+        assert!(out.contains("plugin0 sim\n"), "{out}");
+        assert_eq!(value(&out, "force_z"), 1.0, "{out}");
+        assert_eq!(value(&out, "force_after_nan"), 0.0, "{out}");
+        assert!(
+            out.contains("device_last_error device master is not started; forces are off"),
+            "{out}"
+        );
+        assert!(
+            out.contains("info master SIM-MASTER-0000 roles=1 max_force=12.0"),
+            "{out}"
+        );
+        // The Rust error text reaches C.
+        assert!(
+            out.contains("ok 7012 haptix_registry_open(reg, \"sim\", \"master\", \"[master]\\nmass = -1.0\\n\", &master) | configuration: sim: `master.mass` must be finite and > 0, got -1"),
+            "{out}"
+        );
+        assert!(
+            out.contains("ok 7006 haptix_slave_exchange(master, NULL, &ss) | unsupported: device master has no slave role"),
+            "{out}"
+        );
+    }
+}
+
+#[test]
+fn the_documented_c_plugin_is_driven_by_the_c_host() {
+    let dir = tmp();
+    let src = root().join("tests/c/host_c_plugin.c");
+    let plugin = doc_c_plugin();
+    let folder = plugin.parent().unwrap().to_path_buf();
+    for link in BOTH {
+        let exe = build(&src, link, dir.path());
+        let by_discovery = run(&exe, &[], &[("HAPTIX_PLUGIN_PATH", &folder)]);
+        let by_path = run(&exe, &[plugin.to_str().unwrap()], &[]);
+        for out in [by_discovery, by_path] {
+            assert!(
+                out.contains(&format!("plugin spring-c at {}", plugin.display())),
+                "{out}"
+            );
+            assert!(
+                out.contains("serial C-0001 max_force 2.000 roles 1"),
+                "{out}"
+            );
+            assert_eq!(value(&out, "before_start_status"), 7007.0, "{out}");
+            assert!(
+                out.contains("before_start_error device handle is not started"),
+                "{out}"
+            );
+            // 5 N asked, 2 N rendered; 0.1 kg on 50 N/m under 2 N peaks at 2 F / k = 80 mm.
+            assert_eq!(value(&out, "rendered_force_z"), 2.0, "{out}");
+            let peak = value(&out, "peak_z_mm");
+            assert!((peak - 80.0).abs() < 80.0 * 0.02, "peak {peak} mm\n{out}");
+        }
+    }
+}
+
+/// The ```c and ```cpp blocks of docs/c-api.md, each a whole program, compiled and run.
+#[test]
+fn the_c_api_guide_examples_compile_and_run() {
+    let doc = std::fs::read_to_string(root().join("docs/c-api.md")).expect("docs/c-api.md");
+    let dir = tmp();
+    let mut built = 0;
+    for (fence, ext, want) in [("```c\n", "c", 4), ("```cpp\n", "cpp", 1)] {
+        let mut rest = doc.as_str();
+        let mut n = 0;
+        while let Some(start) = rest.find(fence) {
+            let body = &rest[start + fence.len()..];
+            let end = body.find("```").expect("closing ```");
+            let src = dir.path().join(format!("guide_{n}.{ext}"));
+            std::fs::write(&src, &body[..end]).unwrap();
+            let exe = build(&src, Link::Shared, dir.path());
+            let out = run(&exe, &[], &[]);
+            assert!(
+                out.ends_with("ok\n"),
+                "guide example {n}.{ext} printed:\n{out}"
+            );
+            n += 1;
+            rest = &body[end + 3..];
+        }
+        assert!(n >= want, "only {n} {ext} examples in docs/c-api.md");
+        built += n;
+    }
+    assert!(built >= 5);
+}
+
+#[test]
+fn the_installed_package_works_with_pkg_config_and_cmake() {
+    let prefix = tmp();
+    let profile = artifact_dir()
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    library(Link::Shared);
+    library(Link::Static);
+    let out = Command::new("sh")
+        .arg(root().join("bindings-c/install.sh"))
+        .args(["--prefix", prefix.path().to_str().unwrap()])
+        .args(["--profile", &profile, "--no-build"])
+        .env("CARGO_TARGET_DIR", artifact_dir().parent().unwrap())
+        .output()
+        .expect("run install.sh");
+    assert!(
+        out.status.success(),
+        "install.sh failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let p = prefix.path();
+    for f in [
+        "lib/libhaptix.so",
+        "lib/libhaptix.a",
+        "include/haptix.h",
+        "include/haptix.hpp",
+        "lib/pkgconfig/haptix.pc",
+        "lib/pkgconfig/haptix-static.pc",
+        "lib/cmake/haptix/haptixConfig.cmake",
+        "lib/cmake/haptix/haptixConfigVersion.cmake",
+    ] {
+        assert!(p.join(f).is_file(), "{f} not installed");
+    }
+    let pc = std::fs::read_to_string(p.join("lib/pkgconfig/haptix.pc")).unwrap();
+    assert!(
+        pc.contains(&format!("prefix={}\n", p.canonicalize().unwrap().display())),
+        "{pc}"
+    );
+    assert!(pc.contains("Version: 0.1.0\n"), "{pc}");
+
+    // pkg-config, shared and static, with the compiler of the other tests.
+    let pkg_config = Command::new("pkg-config").arg("--version").output();
+    if pkg_config.is_err() {
+        skip("pkg-config is not installed; the .pc files were installed but not used");
+    } else {
+        let dir = tmp();
+        for (pkg, static_) in [("haptix", false), ("haptix-static", true)] {
+            let flags = Command::new("pkg-config")
+                .args(["--cflags", "--libs", pkg])
+                .env("PKG_CONFIG_PATH", p.join("lib/pkgconfig"))
+                .output()
+                .unwrap();
+            assert!(flags.status.success(), "pkg-config {pkg}");
+            let flags = String::from_utf8(flags.stdout).unwrap();
+            let exe = dir.path().join(pkg);
+            let mut cmd = compiler(false);
+            cmd.arg(example("wall.c")).arg("-o").arg(&exe);
+            cmd.args(flags.split_whitespace());
+            if !static_ {
+                cmd.arg(format!("-Wl,-rpath,{}", p.join("lib").display()));
+            }
+            let o = cmd.output().unwrap();
+            assert!(
+                o.status.success(),
+                "{cmd:?}\n{}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            assert_at_the_wall(&run(&exe, &["simulate"], &[]));
+        }
+    }
+
+    // CMake: find_package(haptix) and both imported targets.
+    if Command::new("cmake").arg("--version").output().is_err() {
+        skip(
+            "cmake is not installed, so the CMake consumer of the installed package was not built \
+             (install it, e.g. `apt-get install -y cmake`, and run the tests again)",
+        );
+        return;
+    }
+    let build_dir = tmp();
+    let configure = Command::new("cmake")
+        .arg("-S")
+        .arg(root().join("bindings-c/examples/cmake"))
+        .arg("-B")
+        .arg(build_dir.path())
+        .arg(format!("-DCMAKE_PREFIX_PATH={}", p.display()))
+        .arg("-DCMAKE_BUILD_TYPE=Debug")
+        .output()
+        .unwrap();
+    assert!(
+        configure.status.success(),
+        "cmake configure:\n{}\n{}",
+        String::from_utf8_lossy(&configure.stdout),
+        String::from_utf8_lossy(&configure.stderr)
+    );
+    let make = Command::new("cmake")
+        .arg("--build")
+        .arg(build_dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        make.status.success(),
+        "cmake --build:\n{}\n{}",
+        String::from_utf8_lossy(&make.stdout),
+        String::from_utf8_lossy(&make.stderr)
+    );
+    let b = build_dir.path();
+    let out = run(&b.join("list_devices"), &[], &[]);
+    assert!(out.contains("plugin sim 0.1.0 (built-in)"), "{out}");
+    assert_at_the_wall(&run(&b.join("wall_static"), &["simulate"], &[]));
+    assert_at_the_wall(&run(&b.join("wall_cpp"), &[], &[]));
+    let needle = run(&b.join("needle"), &[], &[]);
+    assert_eq!(value(&needle, "punctures"), 1.0, "{needle}");
+}
