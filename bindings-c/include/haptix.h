@@ -28,6 +28,24 @@ struct haptix_device;
 // Patch version of libhaptix.
 #define HAPTIX_VERSION_PATCH 0
 
+// Message kind: the master's kinematics (`t`, `position`, `velocity`).
+#define HAPTIX_MESSAGE_MASTER_STATE 1
+
+// Message kind: the slave's kinematics and contact force (`t`, `position`, `velocity`, `force`).
+#define HAPTIX_MESSAGE_SLAVE_STATE 2
+
+// Message kind: an energy packet (`t`, `seq`, `joules`).
+#define HAPTIX_MESSAGE_ENERGY 3
+
+// Message kind: environment model parameters (`t`, `model_kind`, `params`, `position` = contact point).
+#define HAPTIX_MESSAGE_MODEL 4
+
+// UDP role: wait for a client (the master side).
+#define HAPTIX_UDP_SERVER 0
+
+// UDP role: connect to a server (the slave side).
+#define HAPTIX_UDP_CLIENT 1
+
 // Kinesthetic feedback only.
 #define HAPTIX_FEEDBACK_K 0
 
@@ -45,6 +63,12 @@ struct haptix_device;
 
 // No passivity layer (shows what the layer prevents; never for a real device).
 #define HAPTIX_LAYER_BYPASS 2
+
+// `haptix_tick_record.side`: the master side.
+#define HAPTIX_SIDE_MASTER 0
+
+// `haptix_tick_record.side`: the slave side.
+#define HAPTIX_SIDE_SLAVE 1
 
 // The callback asks for another tick.
 #define HAPTIX_TICK_CONTINUE 0
@@ -116,6 +140,13 @@ struct haptix_device;
 // calls (`haptix_*_exchange`) from the servo callback while it runs, never both at once.
 typedef struct haptix_host_device haptix_host_device;
 
+// One end of a channel (opaque). Free with `haptix_link_free`.
+typedef struct haptix_link haptix_link;
+
+// A recorder (opaque): pushed from one thread (`[servo]`), stopped from another after that thread
+// is done.
+typedef struct haptix_recorder haptix_recorder;
+
 // The plugins haptix knows: the built-in sim plugin and the plugin files found by discovery (or
 // loaded with `haptix_registry_load_file`). Opaque; created by `haptix_registry_new`, freed by
 // `haptix_registry_free`. Use from one thread at a time.
@@ -128,6 +159,24 @@ typedef struct haptix_servo haptix_servo;
 // A status code: `HAPTIX_STATUS_OK` (0) or one of the `HAPTIX_STATUS_*` errors.
 typedef uint32_t haptix_status;
 
+// How a delay line treats messages (see `haptix_delay_line_config_default`).
+typedef struct haptix_delay_line_config {
+  // Constant one-way delay (s).
+  double delay;
+  // Half-width of the uniform jitter (s).
+  double jitter;
+  // Probability that a message is lost.
+  double loss;
+  // Probability that a message is delivered twice.
+  double duplicate;
+  // Non-zero: jitter may reorder messages.
+  uint32_t reorder;
+  // Seed of the draws.
+  uint64_t seed;
+  // Messages in flight per direction.
+  size_t capacity;
+} haptix_delay_line_config;
+
 // A 3-vector: position (m), velocity (m/s) or force (N), in the device's base frame.
 typedef struct haptix_vec3 {
   // x component.
@@ -137,6 +186,49 @@ typedef struct haptix_vec3 {
   // z component.
   double z;
 } haptix_vec3;
+
+// A message between the master side and the slave side; which fields count depends on `kind`
+// (`HAPTIX_MESSAGE_*`). SI units.
+typedef struct haptix_message {
+  // `HAPTIX_MESSAGE_*`.
+  uint32_t kind;
+  // For `HAPTIX_MESSAGE_MODEL`: the pipeline-defined model kind.
+  uint32_t model_kind;
+  // Sender time (s).
+  double t;
+  // Position (m); the contact point for a model.
+  struct haptix_vec3 position;
+  // Velocity (m/s).
+  struct haptix_vec3 velocity;
+  // Force (N).
+  struct haptix_vec3 force;
+  // Energy packet number.
+  uint64_t seq;
+  // Energy (J), >= 0.
+  double joules;
+  // Model parameters.
+  double params[4];
+} haptix_message;
+
+// Counters of a link.
+typedef struct haptix_link_stats {
+  // Messages handed to the link.
+  uint64_t sent;
+  // Messages delivered.
+  uint64_t received;
+  // Messages lost (dropped by the line, or sequence gaps).
+  uint64_t lost;
+  // Duplicates delivered or dropped.
+  uint64_t duplicated;
+  // Messages delivered after a later-sent one.
+  uint64_t reordered;
+  // Messages dropped because a queue was full.
+  uint64_t overflowed;
+  // Frames rejected (UDP: forged, replayed, truncated, oversized, malformed).
+  uint64_t rejected;
+  // Round-trip time (s), or -1 when the link does not measure one yet.
+  double rtt;
+} haptix_link_stats;
 
 // Physical limits of a device (SI).
 typedef struct haptix_limits {
@@ -287,6 +379,46 @@ typedef struct haptix_needle_result {
   // 1 when the operator ended the trial, 0 when `max_time` did.
   uint32_t ended_by_operator;
 } haptix_needle_result;
+
+// One side's tick, the columns of a recording (docs/teleop.md). SI units.
+typedef struct haptix_tick_record {
+  // `HAPTIX_SIDE_MASTER` or `HAPTIX_SIDE_SLAVE`.
+  uint32_t side;
+  // Tick number.
+  uint64_t tick;
+  // Tick time (s).
+  double t;
+  // Device position (m).
+  struct haptix_vec3 position;
+  // Device velocity (m/s).
+  struct haptix_vec3 velocity;
+  // Force the pipeline asked for (N).
+  struct haptix_vec3 force_desired;
+  // Force sent after the safety layer (N).
+  struct haptix_vec3 force_applied;
+  // Force measured or reported by the device (N).
+  struct haptix_vec3 force_measured;
+  // Fingertip force (N).
+  struct haptix_vec3 fingertip_force;
+  // Slave set-point (m).
+  struct haptix_vec3 setpoint;
+  // Pipeline-defined values.
+  double aux[4];
+  // Safety-layer event bits.
+  uint32_t safety;
+  // Lateness of the tick (s).
+  double period_error;
+  // Compute time of the tick (s).
+  double compute_time;
+} haptix_tick_record;
+
+// What a stopped recorder did.
+typedef struct haptix_record_stats {
+  // Records written.
+  uint64_t written;
+  // Records dropped because the ring was full (never silently).
+  uint64_t dropped;
+} haptix_record_stats;
 
 // How a servo loop runs. Fill it with `haptix_servo_config_default`, then change fields.
 typedef struct haptix_servo_config {
@@ -546,6 +678,96 @@ const char *haptix_status_describe(haptix_status status);
 // `buf` is NULL or valid for `len` bytes of writes; `out_len` is NULL or valid for a write.
 haptix_status haptix_last_error(char *buf, size_t len, size_t *out_len);
 
+// `[any]` The defaults: no delay, no jitter, no loss, no duplication, reordering allowed, seed 0,
+// 8192 messages in flight.
+//
+// # Safety
+// `out` is NULL or valid for a write.
+haptix_status haptix_delay_line_config_default(struct haptix_delay_line_config *out);
+
+// `[main]` Creates the two ends of an in-process delay line. Each end may be used on its own thread.
+//
+// # Safety
+// `cfg` is NULL or valid for reads; `master_end` and `slave_end` are NULL or valid for writes.
+haptix_status haptix_delay_line_new(const struct haptix_delay_line_config *cfg,
+                                    struct haptix_link **master_end,
+                                    struct haptix_link **slave_end);
+
+// `[main]` Opens one end of an authenticated UDP link bound to `bind` ("127.0.0.1:0"): a server
+// (`HAPTIX_UDP_SERVER`, `server` ignored, may be NULL) or a client of `server` ("host:port"). `key`
+// points to the 32-byte pre-shared key (see `haptix_key_file_load`).
+//
+// # Safety
+// Strings are NULL or NUL-terminated; `key` is NULL or valid for 32 bytes; `out` NULL or writable.
+haptix_status haptix_udp_link_new(uint32_t role,
+                                  const char *bind,
+                                  const char *server,
+                                  const uint8_t *key,
+                                  struct haptix_link **out);
+
+// `[main]` Reads a key file (64 hex digits) into `key` (32 bytes).
+//
+// # Safety
+// `path` is NULL or NUL-terminated; `key` is NULL or valid for 32 bytes of writes.
+haptix_status haptix_key_file_load(const char *path, uint8_t *key);
+
+// `[main]` Writes a new random key file (never overwrites one).
+//
+// # Safety
+// `path` is NULL or NUL-terminated.
+haptix_status haptix_key_file_write(const char *path);
+
+// `[any]` The local address of a UDP link ("127.0.0.1:40123") with the `(buf, len, out_len)`
+// convention; `HAPTIX_STATUS_UNSUPPORTED` for a delay line.
+//
+// # Safety
+// `link` is NULL or live; `buf` valid for `len` bytes; `out_len` NULL or writable.
+haptix_status haptix_link_local_address(const struct haptix_link *link,
+                                        char *buf,
+                                        size_t len,
+                                        size_t *out_len);
+
+// `[servo]` Sends a message at time `now` (s, this side's clock). Never blocks or allocates.
+//
+// # Safety
+// `link` is NULL or live and used by one thread at a time; `message` is NULL or valid for reads.
+haptix_status haptix_link_send(struct haptix_link *link,
+                               double now,
+                               const struct haptix_message *message);
+
+// `[servo]` Moves the messages due by `now` into `buf` (at most `capacity`; more stay queued for the
+// next call) and their number into `*out_len`. Never blocks or allocates.
+//
+// # Safety
+// `link` is NULL or live and used by one thread at a time; `buf` valid for `capacity` writes;
+// `out_len` NULL or writable.
+haptix_status haptix_link_receive(struct haptix_link *link,
+                                  double now,
+                                  struct haptix_message *buf,
+                                  size_t capacity,
+                                  size_t *out_len);
+
+// `[any]` The link's counters.
+//
+// # Safety
+// `link` is NULL or live; `out` is NULL or writable.
+haptix_status haptix_link_get_stats(const struct haptix_link *link, struct haptix_link_stats *out);
+
+// `[main]` Closes a link (a UDP link joins its network thread). `NULL` is a no-op.
+//
+// # Safety
+// `link` is NULL or live; it is invalid afterwards.
+void haptix_link_free(struct haptix_link *link);
+
+// `[any]` The link's last error message with the `(buf, len, out_len)` convention.
+//
+// # Safety
+// `link` is NULL or live; `buf` valid for `len` bytes; `out_len` NULL or writable.
+haptix_status haptix_link_last_error(const struct haptix_link *link,
+                                     char *buf,
+                                     size_t len,
+                                     size_t *out_len);
+
 // `[main]` Stops the device if it runs (zero output), closes it and frees it. Takes ownership:
 // `device` is invalid afterwards, whatever happens. NULL is a no-op.
 //
@@ -639,6 +861,39 @@ haptix_status haptix_needle_config_default(struct haptix_needle_config *out);
 // `cfg` is NULL or valid for a read; `out` is NULL or valid for a write.
 haptix_status haptix_needle_run(const struct haptix_needle_config *cfg,
                                 struct haptix_needle_result *out);
+
+// `[main]` Starts recording to `path` (`.csv` or `.mcap`) through a ring of `capacity` records.
+//
+// # Safety
+// `path` is NULL or NUL-terminated; `out` is NULL or writable.
+haptix_status haptix_recorder_new(const char *path, size_t capacity, struct haptix_recorder **out);
+
+// `[servo]` Hands one record to the recorder thread; never blocks or allocates. A full ring drops
+// the record and counts it (`haptix_recorder_stop_free` reports the count).
+//
+// # Safety
+// `recorder` is NULL or live, pushed from one thread at a time; `record` NULL or readable.
+haptix_status haptix_recorder_push(struct haptix_recorder *recorder,
+                                   const struct haptix_tick_record *record);
+
+// `[main]` Stops the recorder after writing everything pushed (a clean stop loses nothing), frees it,
+// and writes what it did to `out` (may be NULL). `NULL` is a no-op.
+//
+// # Safety
+// `recorder` is NULL or live and no longer pushed to; `out` NULL or writable.
+haptix_status haptix_recorder_stop_free(struct haptix_recorder *recorder,
+                                        struct haptix_record_stats *out);
+
+// `[main]` Reads a recording (`.csv` or `.mcap`) into `buf` (room for `capacity` records); the
+// number of records goes to `*out_len` also when the buffer is too small
+// (`HAPTIX_STATUS_BUFFER_TOO_SMALL`, nothing copied), so a call with `capacity` 0 asks for the size.
+//
+// # Safety
+// `path` is NULL or NUL-terminated; `buf` valid for `capacity` writes; `out_len` writable.
+haptix_status haptix_record_read(const char *path,
+                                 struct haptix_tick_record *buf,
+                                 size_t capacity,
+                                 size_t *out_len);
 
 // `[main]` Creates a registry with the built-in sim plugin (`"sim"`) registered and every plugin file
 // on the search path loaded: the folders and files in `HAPTIX_PLUGIN_PATH` (colon-separated), the

@@ -16,13 +16,17 @@ pub use haptix::abi::*;
 
 mod ffi;
 
+pub mod channel;
 pub mod device;
 pub mod needle;
+pub mod record;
 pub mod registry;
 pub mod servo;
 
+pub use channel::*;
 pub use device::*;
 pub use needle::*;
+pub use record::*;
 pub use registry::*;
 pub use servo::*;
 

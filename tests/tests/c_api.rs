@@ -483,3 +483,19 @@ fn the_installed_package_works_with_pkg_config_and_cmake() {
     let needle = run(&b.join("needle"), &[], &[]);
     assert_eq!(value(&needle, "punctures"), 1.0, "{needle}");
 }
+
+#[test]
+fn channels_and_recording_work_from_c() {
+    let dir = tmp();
+    let src = root().join("tests/c/host_channels.c");
+    for link in BOTH {
+        let exe = build(&src, link, dir.path());
+        let out = run(&exe, &[dir.path().to_str().unwrap()], &[]);
+        assert!(out.contains("checks passed") && !out.contains("FAILED"), "{out}");
+        assert_eq!(value(&out, "delay_line_received"), 100.0, "{out}");
+        assert_eq!(value(&out, "burst_received"), 40.0, "{out}");
+        assert!(value(&out, "udp_received") >= 20.0, "{out}");
+        assert_eq!(value(&out, "csv_identical"), 500.0, "{out}");
+        assert_eq!(value(&out, "mcap_identical"), 500.0, "{out}");
+    }
+}

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use clap::{Parser, Subcommand, ValueEnum};
 use haptix::channel::{UdpLink, UdpRole, load_key_file, write_key_file};
 use haptix::plugin::Registry;
-use haptix::record::{CsvSink, McapSink, RecordSink, Recorder};
+use haptix::record::Recorder;
 use haptix::render::direct::{DirectMaster, DirectSlave};
 use haptix::render::{MasterHalf, SlaveHalf};
 use haptix::servo::{
@@ -178,17 +178,6 @@ fn halves(
     })
 }
 
-fn sink(path: &std::path::Path) -> haptix::Result<Box<dyn RecordSink>> {
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("csv") => Ok(Box::new(CsvSink::create(path)?)),
-        Some("mcap") => Ok(Box::new(McapSink::create(path)?)),
-        _ => Err(haptix::Error::config(format!(
-            "--record {}: use a .csv or .mcap file",
-            path.display()
-        ))),
-    }
-}
-
 fn open_device(c: &Common, role: &str, default_config: &str) -> haptix::Result<Box<dyn Device>> {
     let mut registry = Registry::new();
     registry.register_builtin(haptix_sim::SimPlugin);
@@ -229,7 +218,7 @@ fn run(
     let link_shared = Box::new(link);
     let (producer, recorder) = match &common.record {
         Some(p) => {
-            let (prod, rec) = Recorder::spawn(sink(p)?, 1 << 16)?;
+            let (prod, rec) = Recorder::spawn(haptix::record::create_sink(p)?, 1 << 16)?;
             (Some(prod), Some(rec))
         }
         None => (None, None),

@@ -109,3 +109,23 @@ pub(crate) fn side_from_name(name: &str) -> Option<Side> {
         _ => None,
     }
 }
+
+/// A sink for `path` chosen by its extension: `.csv` ([`CsvSink`]) or `.mcap` ([`McapSink`]).
+pub fn create_sink(path: impl AsRef<std::path::Path>) -> crate::Result<Box<dyn RecordSink>> {
+    let path = path.as_ref();
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("csv") => Ok(Box::new(CsvSink::create(path)?)),
+        Some("mcap") => Ok(Box::new(McapSink::create(path)?)),
+        _ => Err(crate::Error::config(format!("recording {}: use a .csv or .mcap file", path.display()))),
+    }
+}
+
+/// Reads a recording back, CSV or MCAP by the extension.
+pub fn read_records(path: impl AsRef<std::path::Path>) -> crate::Result<Vec<TickRecord>> {
+    let path = path.as_ref();
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("csv") => read_csv(path),
+        Some("mcap") => read_mcap(path),
+        _ => Err(crate::Error::config(format!("recording {}: use a .csv or .mcap file", path.display()))),
+    }
+}
