@@ -6,14 +6,11 @@
 //! needle in the needle-insertion environment, a constant-delay line, the passivity pipeline's two
 //! halves inside `MasterSide`/`SlaveSide` (with the safety layer), ticked with simulated time.
 
+use haptix::Error;
 use haptix::abi::struct_size;
-use haptix::channel::{DelayLine, DelayLineConfig};
-use haptix::env::needle::{NeedleInsertion, NeedleParams};
-use haptix::render::passivity::{Feedback, Layer, PassivityConfig, TdpaConfig};
-use haptix::servo::{MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick};
-use haptix::{Device, Error, Vec3};
-use haptix_sim::needle_operator::{NeedleOperator, NeedleOperatorParams, NeedleSubject};
-use haptix_sim::{SimConfig, SimDevice};
+use haptix::render::passivity::{Feedback, Layer, TdpaConfig};
+use haptix_sim::needle_operator::NeedleSubject;
+use haptix_sim::needle_trial::{TrialSpec, run_trial};
 
 use crate::ffi::{guard, non_null, write_out};
 use crate::haptix_status;
@@ -31,9 +28,6 @@ pub const HAPTIX_LAYER_TWO_LAYER: u32 = 0;
 pub const HAPTIX_LAYER_TDPA: u32 = 1;
 /// No passivity layer (shows what the layer prevents; never for a real device).
 pub const HAPTIX_LAYER_BYPASS: u32 = 2;
-
-/// Where the needle and the handle start: 5 mm above the tissue surface (m).
-const START_Z: f64 = -0.005;
 
 /// One needle-insertion trial. Fill it with `haptix_needle_config_default`, then change fields.
 #[repr(C)]
@@ -192,43 +186,6 @@ fn check(cfg: &haptix_needle_config) -> haptix::Result<(Feedback, Layer)> {
     Ok((feedback, layer))
 }
 
-fn devices(
-    rate: f64,
-    slave_mass: f64,
-    operator: NeedleOperator,
-    env: NeedleInsertion,
-) -> haptix::Result<(Box<dyn Device>, Box<dyn Device>)> {
-    let z = START_Z;
-    let master_cfg = SimConfig::from_toml(&format!(
-        r#"[master]
-mass = 0.2
-damping = 0.0
-max_force = 12.0
-max_velocity = 2.0
-workspace = {{ min = [-0.1, -0.1, -0.1], max = [0.1, 0.1, 0.12] }}
-start = [0.0, 0.0, {z}]
-[fingertip]
-bandwidth = 8.0
-max_force = 5.0
-sensor_noise = 0.0"#
-    ))?;
-    let slave_cfg = SimConfig::from_toml(&format!(
-        r#"[slave]
-mass = {slave_mass}
-max_force = 40.0
-max_velocity = 2.0
-sensor_noise = 0.0
-workspace = {{ min = [-0.1, -0.1, -0.1], max = [0.1, 0.1, 0.12] }}
-start = [0.0, 0.0, {z}]"#
-    ))?;
-    let mut master =
-        SimDevice::open("master-fingertip", &master_cfg)?.with_operator(Box::new(operator))?;
-    let mut slave = SimDevice::open("slave", &slave_cfg)?.with_environment(Box::new(env))?;
-    master.start(rate)?;
-    slave.start(rate)?;
-    Ok((Box::new(master), Box::new(slave)))
-}
-
 fn run(cfg: &haptix_needle_config) -> haptix::Result<haptix_needle_result> {
     let (feedback, layer) = check(cfg)?;
     let subject = NeedleSubject {
@@ -237,86 +194,23 @@ fn run(cfg: &haptix_needle_config) -> haptix::Result<haptix_needle_result> {
         cutaneous_gain: cfg.cutaneous_gain,
         threshold: cfg.threshold,
     };
-    let needle_params = NeedleParams::default();
-    let operator = NeedleOperator::new(NeedleOperatorParams::new(
-        subject,
-        Vec3::new(0.0, 0.0, START_Z),
-    ));
-    let op_status = operator.status();
-    let env = NeedleInsertion::new(needle_params)?;
-    let needle = env.probe();
-    let passivity = PassivityConfig {
-        feedback,
-        layer,
-        ..PassivityConfig::default()
-    };
-    let (master, slave) = devices(cfg.rate_hz, passivity.slave_mass, operator, env)?;
-    let (pm, ps) = passivity.halves()?;
-    let (m_tank, s_tank) = (pm.tank_probe(), ps.tank_probe());
-    let (m_end, s_end) = DelayLine::pair(DelayLineConfig::constant(cfg.delay))?;
-    let timeout = cfg.delay + 0.1;
-    let mut ms = MasterSide::new(
-        master,
-        Box::new(pm),
-        Box::new(m_end),
-        MasterSideConfig {
-            channel_timeout: timeout,
-            ..Default::default()
-        },
-    )?;
-    let mut ss = SlaveSide::new(
-        slave,
-        Box::new(ps),
-        Box::new(s_end),
-        SlaveSideConfig {
-            channel_timeout: timeout,
-        },
-    )?;
-    let s_status = ss.status();
-    let dt = 1.0 / cfg.rate_hz;
-    let x_sc = needle_params.x_sc;
-    let (mut inside, mut entries, mut t, mut ticks) = (false, 0u64, 0.0, 0u64);
-    let max_ticks = (cfg.max_time * cfg.rate_hz) as u64;
-    for k in 0..max_ticks {
-        t = k as f64 * dt;
-        let tick = Tick {
-            index: k,
-            t,
-            dt,
-            lateness: 0.0,
-            watchdog: 0,
-        };
-        ms.tick(&tick);
-        ss.tick(&tick);
-        ticks += 1;
-        if let Some(e) = ms.error().or(ss.error()) {
-            return Err(Error::invalid(format!("needle trial stopped: {e}")));
-        }
-        let x_n = s_status.position().z;
-        if x_n > x_sc && !inside {
-            entries += 1;
-        }
-        inside = x_n > x_sc;
-        if op_status.done() {
-            break;
-        }
-    }
-    ms.stop();
-    ss.stop();
-    let (_, mt) = m_tank.read();
-    let (_, st) = s_tank.read();
-    let initial_energy = mt.initial + st.initial;
+    // The same trial the needle-insertion example runs (haptix_sim::needle_trial).
+    let mut spec = TrialSpec::new(feedback, cfg.delay, subject);
+    spec.layer = layer;
+    spec.rate = cfg.rate_hz;
+    spec.max_time = cfg.max_time;
+    let r = run_trial(&spec)?;
     Ok(haptix_needle_result {
-        peak_penetration: needle.peak_penetration(),
-        completion_time: t,
-        stopped_at: op_status.stopped_at().unwrap_or(-1.0),
-        energy_generated: mt.work + st.work - initial_energy,
-        work_master: mt.work,
-        work_slave: st.work,
-        initial_energy,
-        ticks,
-        punctures: needle.punctures(),
-        constraint_entries: entries,
-        ended_by_operator: u32::from(op_status.done()),
+        peak_penetration: r.peak_penetration,
+        completion_time: r.completion_time,
+        stopped_at: r.stopped_at.unwrap_or(-1.0),
+        energy_generated: r.energy_generated(),
+        work_master: r.work_master,
+        work_slave: r.work_slave,
+        initial_energy: r.initial_energy,
+        ticks: r.ticks,
+        punctures: r.punctures,
+        constraint_entries: r.constraint_entries,
+        ended_by_operator: u32::from(r.ended_by_operator),
     })
 }

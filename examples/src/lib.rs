@@ -1,5 +1,5 @@
 //! Code shared by the example programs: the needle-insertion experiment and its statistics.
 
-pub mod needle;
+pub use haptix_sim::needle_trial as needle;
 pub mod plot;
 pub mod stats;

@@ -17,6 +17,7 @@ pub mod config;
 mod device;
 mod models;
 pub mod needle_operator;
+pub mod needle_trial;
 pub mod palpation;
 
 pub use config::SimConfig;

@@ -3,13 +3,13 @@
 //! needle-insertion environment), a delay line, the passivity pipeline's two halves inside
 //! `MasterSide`/`SlaveSide` with the safety layer, ticked with simulated time.
 
+use crate::needle_operator::{NeedleOperator, NeedleOperatorParams, NeedleSubject};
+use crate::{SimConfig, SimDevice};
 use haptix::channel::{DelayLine, DelayLineConfig};
 use haptix::env::needle::{NeedleInsertion, NeedleParams};
 use haptix::render::passivity::{Feedback, Layer, PassivityConfig};
 use haptix::servo::{MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick};
 use haptix::{Device, Result, Vec3};
-use haptix_sim::needle_operator::{NeedleOperator, NeedleOperatorParams, NeedleSubject};
-use haptix_sim::{SimConfig, SimDevice};
 use serde::Serialize;
 
 /// Where the needle and the handle start: 5 mm above the tissue surface (m).
@@ -93,6 +93,8 @@ pub struct TrialResult {
     pub punctures: u64,
     /// Times the needle entered the forbidden region (x_n crossing x_sc inward).
     pub constraint_entries: u64,
+    /// Ticks run.
+    pub ticks: u64,
     /// Work done by the master device (J), summed exactly.
     pub work_master: f64,
     /// Work done by the slave actuator (J), summed exactly.
@@ -191,9 +193,11 @@ pub fn run_trial(spec: &TrialSpec) -> Result<TrialResult> {
     let mut inside = false;
     let mut entries = 0;
     let mut t = 0.0;
+    let mut ticks = 0u64;
     let max_ticks = (spec.max_time * spec.rate) as u64;
     for k in 0..max_ticks {
         t = k as f64 * dt;
+        ticks += 1;
         let tick = Tick {
             index: k,
             t,
@@ -245,6 +249,7 @@ pub fn run_trial(spec: &TrialSpec) -> Result<TrialResult> {
         ended_by_operator: op_status.done(),
         punctures: needle.punctures(),
         constraint_entries: entries,
+        ticks,
         work_master: mt.work,
         work_slave: st.work,
         initial_energy: mt.initial + st.initial,
