@@ -35,6 +35,12 @@ pub fn built_library(lib_name: &str) -> PathBuf {
 /// Fails when a built plugin file is older than the sources it is built from: `cargo test` alone does
 /// not rebuild cdylibs of other crates, and a stale file gives confusing failures.
 fn assert_fresh(built: &Path) {
+    assert_built_after(built, &["sdk/src", "plugins", "tests/fixtures"]);
+}
+
+/// Fails when `built` is older than any `.rs` file under `source_dirs` (relative to the workspace
+/// root), naming the newer source and the command that rebuilds it.
+pub fn assert_built_after(built: &Path, source_dirs: &[&str]) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .expect("workspace root");
@@ -42,10 +48,7 @@ fn assert_fresh(built: &Path) {
         .and_then(|m| m.modified())
         .expect("mtime");
     let mut newest: Option<(SystemTime, PathBuf)> = None;
-    let mut stack: Vec<PathBuf> = ["sdk/src", "plugins", "tests/fixtures"]
-        .iter()
-        .map(|d| root.join(d))
-        .collect();
+    let mut stack: Vec<PathBuf> = source_dirs.iter().map(|d| root.join(d)).collect();
     while let Some(dir) = stack.pop() {
         let Ok(entries) = std::fs::read_dir(&dir) else {
             continue;

@@ -9,7 +9,6 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::SystemTime;
 
 use haptix_tests::{artifact_dir, doc_c_plugin};
 
@@ -28,28 +27,6 @@ fn root() -> PathBuf {
         .to_path_buf()
 }
 
-fn newest_source(dirs: &[&str]) -> Option<(SystemTime, PathBuf)> {
-    let mut newest: Option<(SystemTime, PathBuf)> = None;
-    let mut stack: Vec<PathBuf> = dirs.iter().map(|d| root().join(d)).collect();
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|x| x == "rs")
-                && let Ok(t) = e.metadata().and_then(|m| m.modified())
-                && newest.as_ref().is_none_or(|(n, _)| t > *n)
-            {
-                newest = Some((t, path));
-            }
-        }
-    }
-    newest
-}
-
 /// `target/<profile>/libhaptix.{so,a}`, checked present and newer than their sources.
 fn library(link: Link) -> PathBuf {
     let name = match link {
@@ -66,15 +43,7 @@ fn library(link: Link) -> PathBuf {
         "{} is missing: build the workspace first (`cargo build --workspace`, part of the README's test command)",
         p.display()
     );
-    let built = std::fs::metadata(&p).and_then(|m| m.modified()).unwrap();
-    if let Some((t, src)) = newest_source(&["bindings-c/src", "sdk/src", "plugins/sim/src"]) {
-        assert!(
-            t <= built,
-            "{} is older than {}: rebuild with `cargo build --workspace` (the README's test command does)",
-            p.display(),
-            src.display()
-        );
-    }
+    haptix_tests::assert_built_after(&p, &["bindings-c/src", "sdk/src", "plugins/sim/src"]);
     p
 }
 
@@ -491,7 +460,10 @@ fn channels_and_recording_work_from_c() {
     for link in BOTH {
         let exe = build(&src, link, dir.path());
         let out = run(&exe, &[dir.path().to_str().unwrap()], &[]);
-        assert!(out.contains("checks passed") && !out.contains("FAILED"), "{out}");
+        assert!(
+            out.contains("checks passed") && !out.contains("FAILED"),
+            "{out}"
+        );
         assert_eq!(value(&out, "delay_line_received"), 100.0, "{out}");
         assert_eq!(value(&out, "burst_received"), 40.0, "{out}");
         assert!(value(&out, "udp_received") >= 20.0, "{out}");
