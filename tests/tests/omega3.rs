@@ -27,9 +27,13 @@ struct Dhd {
 
 impl Dhd {
     fn new() -> Dhd {
+        Dhd::of("haptix_standin_dhd")
+    }
+
+    fn of(lib_name: &str) -> Dhd {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("libdhd.so");
-        std::fs::copy(haptix_tests::built_library("haptix_standin_dhd"), &path).unwrap();
+        std::fs::copy(haptix_tests::built_library(lib_name), &path).unwrap();
         // SAFETY: our own stand-in library; its initialisers do nothing.
         let lib = unsafe { libloading::Library::new(&path) }.unwrap();
         Dhd {
@@ -70,9 +74,7 @@ impl Dhd {
 
     fn set_system_type(&self, t: c_int) {
         // SAFETY: `void standin_dhd_set_system_type(int, int)`.
-        unsafe {
-            self.f::<unsafe extern "C" fn(c_int, c_int)>("standin_dhd_set_system_type")(0, t)
-        }
+        unsafe { self.f::<unsafe extern "C" fn(c_int, c_int)>("standin_dhd_set_system_type")(0, t) }
     }
 
     fn set_position(&self, p: [f64; 3]) {
@@ -166,7 +168,11 @@ fn enumerate_lists_serial_numbers_and_the_devices_example_reads_limits() {
         .env("HAPTIX_STANDIN_DHD_DEVICES", "2")
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let omega = v["plugins"]
         .as_array()
@@ -214,10 +220,52 @@ fn an_absent_library_fails_clearly_but_the_plugin_file_loads() {
             &format!("library = \"{}\"", sim.display()),
         )
         .unwrap_err();
-    assert!(
-        e.to_string().contains("lacks `dhdGetDeviceCount`"),
-        "{e}"
+    assert!(e.to_string().contains("lacks `dhdGetDeviceCount`"), "{e}");
+}
+
+#[test]
+fn an_older_sdk_without_the_optional_symbols_still_works() {
+    // SDKs before 3.3.2: no dhdSetMaxForce, dhdSetWatchdog or dhdOpenSerial.
+    let dhd = Dhd::of("haptix_standin_dhd_old");
+    dhd.reset(2);
+    dhd.lockstep(1e-3);
+    let mut dev = plugin()
+        .open("11001", &dhd.config("max_force = 5.0"))
+        .unwrap();
+    assert_eq!(dev.info().serial, "11001");
+    assert_eq!(
+        dhd.log(),
+        [
+            // The serial is found by a scan with dhdOpenID.
+            "dhdGetDeviceCount()",
+            "dhdOpenID(0)",
+            "dhdGetSerialNumber(0)",
+            "dhdClose(0)",
+            "dhdOpenID(1)",
+            "dhdGetSerialNumber(1)",
+            "dhdGetSystemType(1)",
+            "dhdGetSerialNumber(1)",
+        ]
     );
+    dhd.clear_log();
+    dev.start(1000.0).unwrap();
+    assert_eq!(
+        dhd.log(),
+        [
+            "dhdSetBrakes(0,1)",
+            "dhdSetGravityCompensation(1,1)",
+            "dhdEnableForce(1,1)",
+            "dhdSetForce(0,0,0,1)"
+        ]
+    );
+    // Without dhdSetMaxForce the host's clamp alone keeps the limit.
+    let m = haptix::device::master_of(dev.as_mut()).unwrap();
+    let s = m
+        .exchange(Some(&MasterCommand {
+            force: Vec3::new(10.0, 0.0, 0.0),
+        }))
+        .unwrap();
+    assert_eq!(s.force, Vec3::new(5.0, 0.0, 0.0));
 }
 
 #[test]
@@ -226,7 +274,10 @@ fn missing_device_and_wrong_system_type_are_clear_errors() {
     dhd.reset(0);
     let e = plugin().open("default", &dhd.config("")).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::NotFound);
-    assert!(e.to_string().contains("no device found (DHD error 5)"), "{e}");
+    assert!(
+        e.to_string().contains("no device found (DHD error 5)"),
+        "{e}"
+    );
 
     dhd.reset(1);
     dhd.set_system_type(63); // a delta.3
@@ -388,7 +439,11 @@ fn force_is_clamped_to_the_configured_limit_keeping_its_direction() {
             force: Vec3::new(0.0, 6.0, 8.0),
         }))
         .unwrap();
-    assert!(close(s.force, Vec3::new(0.0, 3.0, 4.0), 1e-12), "{:?}", s.force);
+    assert!(
+        close(s.force, Vec3::new(0.0, 3.0, 4.0), 1e-12),
+        "{:?}",
+        s.force
+    );
     let (_, applied, _) = dhd.probe();
     assert!(close(applied, Vec3::new(0.0, 3.0, 4.0), 1e-12));
     // NaN is refused and zeroes the output.
@@ -564,7 +619,7 @@ fn a_whole_teleop_run_with_an_omega3_master_and_the_sim_slave() {
     assert!(lowest < -0.01, "lowest master z {lowest}");
     assert!(peak > 0.5 && peak < 12.0, "peak feedback {peak} N");
     // The slave followed the handle within the position loop's lag at 1 Hz and 2 ms of delay.
-    assert!(tracking < 0.005, "worst master-slave distance {tracking} m");
+    assert!(tracking < 0.002, "worst master-slave distance {tracking} m");
     // The loop's end stopped the master: forces off, zero.
     let (on, applied, _) = dhd.probe();
     assert!(!on);

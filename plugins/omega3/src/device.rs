@@ -94,7 +94,10 @@ impl Omega3Device {
             dhd.close(id);
             return Err(Error::Unsupported(format!("omega3: device {raw}: {why}")));
         }
-        let serial = dhd.serial_number(id).map(|s| s.to_string()).unwrap_or_default();
+        let serial = dhd
+            .serial_number(id)
+            .map(|s| s.to_string())
+            .unwrap_or_default();
         if let Some(rc) = dhd.set_max_force(cfg.max_force, id)
             && rc < 0
         {

@@ -165,7 +165,7 @@ impl Dhd {
                         return Err(Error::Unsupported(format!(
                             "omega3: {path} is not a usable DHD library: it lacks `{}` ({e})",
                             $name
-                        )))
+                        )));
                     }
                 }
             }};

@@ -26,8 +26,8 @@ use haptix::plugin::{DeviceDescriptor, ExportPlugin, Plugin};
 use haptix::{Device, Error, Result, Roles};
 use serde::Deserialize;
 
-pub mod dhd;
 mod device;
+pub mod dhd;
 
 pub use device::{OMEGA3_MAX_FORCE, Omega3Device};
 
@@ -70,7 +70,9 @@ impl Omega3Config {
 
     /// Checks every field's range.
     pub fn validate(&self) -> Result<()> {
-        if !(self.max_force.is_finite() && self.max_force > 0.0 && self.max_force <= OMEGA3_MAX_FORCE)
+        if !(self.max_force.is_finite()
+            && self.max_force > 0.0
+            && self.max_force <= OMEGA3_MAX_FORCE)
         {
             return Err(Error::config(format!(
                 "omega3: `max_force` must be in (0, {OMEGA3_MAX_FORCE}] N, got {}",
@@ -203,7 +205,12 @@ mod tests {
         let e = Omega3Device::open("default", &cfg).unwrap_err();
         let msg = e.to_string();
         assert_eq!(e.kind(), haptix::ErrorKind::NotFound);
-        for part in ["libdhd.so", "/nonexistent/libdhd.so", "HAPTIX_DHD_LIB", "`library"] {
+        for part in [
+            "libdhd.so",
+            "/nonexistent/libdhd.so",
+            "HAPTIX_DHD_LIB",
+            "`library",
+        ] {
             assert!(msg.contains(part), "{part} missing in: {msg}");
         }
     }

@@ -19,6 +19,9 @@
 //! Time is the wall clock by default. `standin_dhd_set_lockstep(dt)` switches to a test clock that
 //! advances by `dt` at every `dhdSetForce` (one host tick) and by `standin_dhd_advance`.
 //!
+//! Built with the `old-sdk` feature (crate `haptix-omega3-standin-old`), it lacks the symbols that
+//! SDKs before 3.3.2 do not have: `dhdSetMaxForce`, `dhdSetWatchdog`, `dhdOpenSerial`.
+//!
 //! The number of devices is 1, or `HAPTIX_STANDIN_DHD_DEVICES` when set at the first call.
 //!
 //! The `standin_dhd_*` functions are the test's control panel: device count, system type, hand model,
@@ -376,6 +379,7 @@ pub extern "C" fn dhdOpenID(id: c_char) -> c_int {
     })
 }
 
+#[cfg(not(feature = "old-sdk"))]
 /// `int dhdOpenSerial(int serial)`: opens the device with this serial number; returns its ID or -1.
 #[unsafe(no_mangle)]
 pub extern "C" fn dhdOpenSerial(serial: c_int) -> c_int {
@@ -516,6 +520,7 @@ pub extern "C" fn dhdSetGravityCompensation(val: c_int, id: c_char) -> c_int {
     })
 }
 
+#[cfg(not(feature = "old-sdk"))]
 /// `int dhdSetMaxForce(double f, char ID)`: a negative limit removes it.
 #[unsafe(no_mangle)]
 pub extern "C" fn dhdSetMaxForce(f: c_double, id: c_char) -> c_int {
@@ -533,6 +538,7 @@ pub extern "C" fn dhdSetMaxForce(f: c_double, id: c_char) -> c_int {
     })
 }
 
+#[cfg(not(feature = "old-sdk"))]
 /// `int dhdSetWatchdog(unsigned char val, char ID)`: period in units of 125 us, 0 disables it.
 #[unsafe(no_mangle)]
 pub extern "C" fn dhdSetWatchdog(val: c_uchar, id: c_char) -> c_int {
@@ -652,7 +658,11 @@ pub extern "C" fn dhdSetForce(fx: c_double, fy: c_double, fz: c_double, id: c_ch
 /// `uint dhdGetButtonMask(char ID)`: bit n = button n.
 #[unsafe(no_mangle)]
 pub extern "C" fn dhdGetButtonMask(id: c_char) -> c_uint {
-    let r = device_call("dhdGetButtonMask", id, |s, i| Ok(s.devs[i].buttons as c_int));
+    let r = device_call(
+        "dhdGetButtonMask",
+        id,
+        |s, i| Ok(s.devs[i].buttons as c_int),
+    );
     if r < 0 { 0 } else { r as c_uint }
 }
 
