@@ -3,7 +3,6 @@
 pub mod alloc;
 
 use std::path::{Path, PathBuf};
-use std::time::SystemTime;
 
 /// The cargo output folder of this build profile (`target/debug`), where `cargo build --workspace`
 /// puts the plugin files (`libhaptix_sim_plugin.so`, the panicking fixture) and the example binaries.
@@ -32,47 +31,58 @@ pub fn built_library(lib_name: &str) -> PathBuf {
     p
 }
 
-/// Fails when a built plugin file is older than the sources it is built from: `cargo test` alone does
-/// not rebuild cdylibs of other crates, and a stale file gives confusing failures.
-fn assert_fresh(built: &Path) {
-    assert_built_after(built, &["sdk/src", "plugins", "tests/fixtures"]);
-}
-
-/// Fails when `built` is older than any `.rs` file under `source_dirs` (relative to the workspace
-/// root), naming the newer source and the command that rebuilds it.
-pub fn assert_built_after(built: &Path, source_dirs: &[&str]) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace root");
+/// Fails when a built library is older than a source it was built from: `cargo test` alone does
+/// not rebuild the cdylibs of other crates, and a stale file gives confusing failures. The sources
+/// are the ones cargo lists in the artifact's dep-info file (`libfoo.so` -> `libfoo.d`); without
+/// that file there is nothing to compare and the check passes.
+pub fn assert_fresh(built: &Path) {
     let built_at = std::fs::metadata(built)
         .and_then(|m| m.modified())
         .expect("mtime");
-    let mut newest: Option<(SystemTime, PathBuf)> = None;
-    let mut stack: Vec<PathBuf> = source_dirs.iter().map(|d| root.join(d)).collect();
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|x| x == "rs")
-                && let Ok(t) = e.metadata().and_then(|m| m.modified())
-                && newest.as_ref().is_none_or(|(n, _)| t > *n)
-            {
-                newest = Some((t, path));
-            }
+    let Ok(dep_info) = std::fs::read_to_string(built.with_extension("d")) else {
+        return;
+    };
+    for src in dep_info_sources(&dep_info) {
+        if let Ok(t) = std::fs::metadata(&src).and_then(|m| m.modified()) {
+            assert!(
+                t <= built_at,
+                "{} is older than {}: rebuild with `cargo build --workspace` (the README's test command does)",
+                built.display(),
+                src.display()
+            );
         }
     }
-    if let Some((t, src)) = newest {
-        assert!(
-            t <= built_at,
-            "{} is older than {}: rebuild with `cargo build --workspace` (the README's test command does)",
-            built.display(),
-            src.display()
-        );
+}
+
+/// The prerequisites of a Makefile-style dep-info file (`out1 out2: src1 src2`), with `\ ` for
+/// spaces inside paths.
+fn dep_info_sources(dep_info: &str) -> Vec<PathBuf> {
+    let mut sources = Vec::new();
+    for line in dep_info.lines() {
+        let Some((_, deps)) = line.split_once(": ") else {
+            continue;
+        };
+        let mut current = String::new();
+        let mut chars = deps.chars().peekable();
+        while let Some(c) = chars.next() {
+            match c {
+                '\\' if chars.peek() == Some(&' ') => {
+                    current.push(' ');
+                    chars.next();
+                }
+                ' ' => {
+                    if !current.is_empty() {
+                        sources.push(PathBuf::from(std::mem::take(&mut current)));
+                    }
+                }
+                _ => current.push(c),
+            }
+        }
+        if !current.is_empty() {
+            sources.push(PathBuf::from(current));
+        }
     }
+    sources
 }
 
 /// The sim plugin file.
@@ -109,4 +119,18 @@ pub fn doc_c_plugin() -> PathBuf {
 /// A deliberately broken plugin built from tests/c/broken_plugin.c.
 pub fn broken_plugin(name: &str) -> PathBuf {
     fixtures().join(format!("broken/lib{name}_plugin.so"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dep_info_lists_every_source_with_escaped_spaces() {
+        let d = "/t/libx.a /t/libx.so: /w/a.rs /w/my\\ dir/b.rs\n\n/w/a.rs:\n";
+        assert_eq!(
+            dep_info_sources(d),
+            vec![PathBuf::from("/w/a.rs"), PathBuf::from("/w/my dir/b.rs")]
+        );
+    }
 }

@@ -43,7 +43,7 @@ fn library(link: Link) -> PathBuf {
         "{} is missing: build the workspace first (`cargo build --workspace`, part of the README's test command)",
         p.display()
     );
-    haptix_tests::assert_built_after(&p, &["bindings-c/src", "sdk/src", "plugins/sim/src"]);
+    haptix_tests::assert_fresh(&p);
     p
 }
 
