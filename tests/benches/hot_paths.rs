@@ -439,10 +439,22 @@ fn fingertip(c: &mut Criterion) {
     c.bench_function("fingertip/command", |b| {
         b.iter(|| {
             k = k.wrapping_add(1);
-            let f = Vec3::new(0.2 * f64::from(k % 7) / 7.0, -0.1, 1.0 + f64::from(k % 5) * 0.1);
+            let f = Vec3::new(
+                0.2 * f64::from(k % 7) / 7.0,
+                -0.1,
+                1.0 + f64::from(k % 5) * 0.1,
+            );
             let pose = g.pose_for_force(black_box(f), 500.0);
             let angles = g.motor_angles(&pose).map(|a| a as f32);
-            black_box(Command { seq: k, flags: CMD_ENABLE, targets: angles, watchdog_ms: 50 }.encode())
+            black_box(
+                Command {
+                    seq: k,
+                    flags: CMD_ENABLE,
+                    targets: angles,
+                    watchdog_ms: 50,
+                }
+                .encode(),
+            )
         })
     });
     // And the forward kinematics the driver runs on the state report (warm-started).

@@ -75,7 +75,10 @@ fn main() -> haptix::Result<()> {
             }
             TickControl::Continue
         };
-        let cfg = ServoConfig { realtime: Realtime::Fifo(80), ..ServoConfig::at(args.rate) };
+        let cfg = ServoConfig {
+            realtime: Realtime::Fifo(80),
+            ..ServoConfig::at(args.rate)
+        };
         let handle = ServoLoop::spawn(cfg, task)?;
         std::thread::sleep(Duration::from_secs_f64(args.seconds));
         let s = handle.stats().summary();
@@ -90,16 +93,26 @@ fn main() -> haptix::Result<()> {
         });
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows).unwrap_or_default());
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).unwrap_or_default()
+        );
         return Ok(());
     }
     println!(
         "tick compute time at {} Hz, {} ({} s per count)",
         args.rate,
-        if args.plugin_file.is_some() { "devices through the plugin C ABI" } else { "built-in devices" },
+        if args.plugin_file.is_some() {
+            "devices through the plugin C ABI"
+        } else {
+            "built-in devices"
+        },
         args.seconds
     );
-    println!("{:>8} {:>10} {:>10} {:>10} {:>14} {:>10} {:>9}", "devices", "p50 (us)", "p99 (us)", "max (us)", "per device (ns)", "period %", "overruns");
+    println!(
+        "{:>8} {:>10} {:>10} {:>10} {:>14} {:>10} {:>9}",
+        "devices", "p50 (us)", "p99 (us)", "max (us)", "per device (ns)", "period %", "overruns"
+    );
     for r in &rows {
         println!(
             "{:>8} {:>10.2} {:>10.2} {:>10.1} {:>14.0} {:>10.3} {:>9}",

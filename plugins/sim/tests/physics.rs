@@ -245,14 +245,21 @@ fn states_decaying_at_rest_never_become_subnormal() {
     // would make every later tick about a hundred times slower per operation on x86.
     let mut d = started(SimDevice::master(MasterConfig::default()).unwrap(), 1000.0);
     let m = master_of(&mut d).unwrap();
-    m.exchange(Some(&MasterCommand { force: Vec3::new(1e-3, -1e-3, 1e-3) })).unwrap();
-    m.exchange(Some(&MasterCommand { force: Vec3::ZERO })).unwrap();
+    m.exchange(Some(&MasterCommand {
+        force: Vec3::new(1e-3, -1e-3, 1e-3),
+    }))
+    .unwrap();
+    m.exchange(Some(&MasterCommand { force: Vec3::ZERO }))
+        .unwrap();
     // 5e-6 m/s decaying at 10 /s is about 2e-314 (subnormal) after 71 s, if nothing flushes it.
     let mut s = m.read().unwrap();
     for _ in 0..71_000 {
         s = m.read().unwrap();
     }
     for v in s.velocity.to_array() {
-        assert!(v == 0.0 || v.abs() >= f64::MIN_POSITIVE, "subnormal velocity {v:e}");
+        assert!(
+            v == 0.0 || v.abs() >= f64::MIN_POSITIVE,
+            "subnormal velocity {v:e}"
+        );
     }
 }

@@ -116,7 +116,10 @@ pub fn create_sink(path: impl AsRef<std::path::Path>) -> crate::Result<Box<dyn R
     match path.extension().and_then(|e| e.to_str()) {
         Some("csv") => Ok(Box::new(CsvSink::create(path)?)),
         Some("mcap") => Ok(Box::new(McapSink::create(path)?)),
-        _ => Err(crate::Error::config(format!("recording {}: use a .csv or .mcap file", path.display()))),
+        _ => Err(crate::Error::config(format!(
+            "recording {}: use a .csv or .mcap file",
+            path.display()
+        ))),
     }
 }
 
@@ -126,6 +129,9 @@ pub fn read_records(path: impl AsRef<std::path::Path>) -> crate::Result<Vec<Tick
     match path.extension().and_then(|e| e.to_str()) {
         Some("csv") => read_csv(path),
         Some("mcap") => read_mcap(path),
-        _ => Err(crate::Error::config(format!("recording {}: use a .csv or .mcap file", path.display()))),
+        _ => Err(crate::Error::config(format!(
+            "recording {}: use a .csv or .mcap file",
+            path.display()
+        ))),
     }
 }

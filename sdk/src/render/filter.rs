@@ -29,7 +29,11 @@ pub trait Sample:
 impl Sample for f64 {
     #[inline]
     fn flushed(self) -> Self {
-        if self.abs() < crate::units::TINY { 0.0 } else { self }
+        if self.abs() < crate::units::TINY {
+            0.0
+        } else {
+            self
+        }
     }
 }
 

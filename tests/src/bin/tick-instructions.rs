@@ -14,6 +14,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use haptix::FrameMap;
 use haptix::channel::{DelayLine, DelayLineConfig};
 use haptix::plugin::Plugin;
 use haptix::render::direct::{DirectMaster, DirectSlave};
@@ -24,14 +25,21 @@ use haptix::render::predictive::{
 };
 use haptix::render::{MasterHalf, SlaveHalf};
 use haptix::servo::{MasterSide, MasterSideConfig, ServoTask, SlaveSide, SlaveSideConfig, Tick};
-use haptix::FrameMap;
 
 /// A regression beyond this fraction of the baseline fails the check.
 const TOLERANCE: f64 = 0.10;
 const WARMUP: u64 = 500;
 const N1: u64 = 1000;
 const N2: u64 = 3000;
-const PIPELINES: [&str; 7] = ["direct", "passivity_kc", "tdpa_kc", "spring_adaptor", "kelvin_voigt", "hunt_crossley", "exchange_only"];
+const PIPELINES: [&str; 7] = [
+    "direct",
+    "passivity_kc",
+    "tdpa_kc",
+    "spring_adaptor",
+    "kelvin_voigt",
+    "hunt_crossley",
+    "exchange_only",
+];
 
 const MASTER_CONFIG: &str = r#"[master]
 operator = { kind = "hand", stiffness = 200.0, damping = 10.0, path = { kind = "sine", center = [0, 0, -0.005], axis = [0, 0, 1], amplitude = 0.01, frequency = 1.0 } }"#;
@@ -41,14 +49,32 @@ fn halves(name: &str) -> (Box<dyn MasterHalf>, Box<dyn SlaveHalf>, &'static str)
     let dt = 1e-3;
     let map = FrameMap::IDENTITY;
     let passivity = |layer| {
-        let (m, s) = PassivityConfig { feedback: Feedback::KC, layer, ..Default::default() }.halves().expect("halves");
-        (Box::new(m) as Box<dyn MasterHalf>, Box::new(s) as Box<dyn SlaveHalf>, "master-fingertip")
+        let (m, s) = PassivityConfig {
+            feedback: Feedback::KC,
+            layer,
+            ..Default::default()
+        }
+        .halves()
+        .expect("halves");
+        (
+            Box::new(m) as Box<dyn MasterHalf>,
+            Box::new(s) as Box<dyn SlaveHalf>,
+            "master-fingertip",
+        )
     };
     match name {
-        "direct" | "exchange_only" => (Box::new(DirectMaster::new(map)), Box::new(DirectSlave::new(map)), "master"),
+        "direct" | "exchange_only" => (
+            Box::new(DirectMaster::new(map)),
+            Box::new(DirectSlave::new(map)),
+            "master",
+        ),
         "passivity_kc" => passivity(Layer::TwoLayer),
         "tdpa_kc" => passivity(Layer::Tdpa(TdpaConfig::default())),
-        "spring_adaptor" => (Box::new(SpringAdaptorMaster::new(SpringAdaptorConfig::default(), dt).expect("spring")), Box::new(DirectSlave::new(map)), "master"),
+        "spring_adaptor" => (
+            Box::new(SpringAdaptorMaster::new(SpringAdaptorConfig::default(), dt).expect("spring")),
+            Box::new(DirectSlave::new(map)),
+            "master",
+        ),
         "kelvin_voigt" => (
             Box::new(PredictiveMaster::new(PredictiveMasterConfig::default(), dt).expect("master")),
             Box::new(KelvinVoigtSlave::new(map, EstimatorConfig::default(), dt).expect("slave")),
@@ -65,23 +91,40 @@ fn halves(name: &str) -> (Box<dyn MasterHalf>, Box<dyn SlaveHalf>, &'static str)
 
 fn workload(name: &str, ticks: u64) {
     let (m_half, s_half, master_id) = halves(name);
-    let mut master = haptix_sim::SimPlugin.open(master_id, MASTER_CONFIG).expect("master");
-    let mut slave = haptix_sim::SimPlugin.open("slave", SLAVE_CONFIG).expect("slave");
+    let mut master = haptix_sim::SimPlugin
+        .open(master_id, MASTER_CONFIG)
+        .expect("master");
+    let mut slave = haptix_sim::SimPlugin
+        .open("slave", SLAVE_CONFIG)
+        .expect("slave");
     master.start(1000.0).expect("start");
     slave.start(1000.0).expect("start");
     if name == "exchange_only" {
         // The device call alone, for scale.
         let m = haptix::device::master_of(master.as_mut()).expect("master");
         for _ in 0..(WARMUP + ticks) {
-            std::hint::black_box(m.exchange(Some(&haptix::MasterCommand { force: haptix::Vec3::Z })).ok());
+            std::hint::black_box(
+                m.exchange(Some(&haptix::MasterCommand {
+                    force: haptix::Vec3::Z,
+                }))
+                .ok(),
+            );
         }
         return;
     }
     let (a, b) = DelayLine::pair(DelayLineConfig::constant(0.02)).expect("delay line");
-    let mut ms = MasterSide::new(master, m_half, Box::new(a), MasterSideConfig::default()).expect("master side");
-    let mut ss = SlaveSide::new(slave, s_half, Box::new(b), SlaveSideConfig::default()).expect("slave side");
+    let mut ms = MasterSide::new(master, m_half, Box::new(a), MasterSideConfig::default())
+        .expect("master side");
+    let mut ss =
+        SlaveSide::new(slave, s_half, Box::new(b), SlaveSideConfig::default()).expect("slave side");
     for k in 0..(WARMUP + ticks) {
-        let tick = Tick { index: k, t: k as f64 * 1e-3, dt: 1e-3, lateness: 0.0, watchdog: 0 };
+        let tick = Tick {
+            index: k,
+            t: k as f64 * 1e-3,
+            dt: 1e-3,
+            lateness: 0.0,
+            watchdog: 0,
+        };
         std::hint::black_box(ms.tick(&tick));
         std::hint::black_box(ss.tick(&tick));
     }
@@ -99,11 +142,17 @@ fn instructions(exe: &Path, name: &str, ticks: u64, dir: &Path) -> Result<u64, S
         .output()
         .map_err(|e| format!("cannot run valgrind: {e}"))?;
     if !status.status.success() {
-        return Err(format!("valgrind failed: {}", String::from_utf8_lossy(&status.stderr)));
+        return Err(format!(
+            "valgrind failed: {}",
+            String::from_utf8_lossy(&status.stderr)
+        ));
     }
     let text = std::fs::read_to_string(&out).map_err(|e| e.to_string())?;
     text.lines()
-        .find_map(|l| l.strip_prefix("summary: ").or_else(|| l.strip_prefix("totals: ")))
+        .find_map(|l| {
+            l.strip_prefix("summary: ")
+                .or_else(|| l.strip_prefix("totals: "))
+        })
         .and_then(|v| v.split_whitespace().next()?.parse().ok())
         .ok_or_else(|| format!("no instruction total in {}", out.display()))
 }
@@ -133,7 +182,9 @@ fn main() {
     }
     let bless = args.iter().any(|a| a == "--bless");
     if Command::new("valgrind").arg("--version").output().is_err() {
-        println!("tick-instructions: valgrind is not installed; skipped (apt-get install valgrind)");
+        println!(
+            "tick-instructions: valgrind is not installed; skipped (apt-get install valgrind)"
+        );
         return;
     }
     let exe = std::env::current_exe().expect("own path");
@@ -141,9 +192,15 @@ fn main() {
     let baseline = read_baseline();
     let mut measured = Vec::new();
     let mut failed = false;
-    println!("{:<16} {:>14} {:>14} {:>8}", "pipeline", "instr / tick", "baseline", "change");
+    println!(
+        "{:<16} {:>14} {:>14} {:>8}",
+        "pipeline", "instr / tick", "baseline", "change"
+    );
     for name in PIPELINES {
-        let (a, b) = match (instructions(&exe, name, N1, dir.path()), instructions(&exe, name, N2, dir.path())) {
+        let (a, b) = match (
+            instructions(&exe, name, N1, dir.path()),
+            instructions(&exe, name, N2, dir.path()),
+        ) {
             (Ok(a), Ok(b)) => (a, b),
             (Err(e), _) | (_, Err(e)) => {
                 eprintln!("tick-instructions: {name}: {e}");
@@ -164,16 +221,24 @@ fn main() {
         measured.push((name, per_tick));
     }
     if bless {
-        let mut text = String::from("# Instructions per master + slave tick (callgrind), written by `tick-instructions --bless`.\n");
+        let mut text = String::from(
+            "# Instructions per master + slave tick (callgrind), written by `tick-instructions --bless`.\n",
+        );
         for (n, v) in &measured {
             text.push_str(&format!("{n} {v:.0}\n"));
         }
         std::fs::write(baseline_path(), text).expect("write baseline");
         println!("wrote {}", baseline_path().display());
     } else if failed {
-        eprintln!("tick-instructions: a tick costs more than {:.0} % over its baseline", TOLERANCE * 100.0);
+        eprintln!(
+            "tick-instructions: a tick costs more than {:.0} % over its baseline",
+            TOLERANCE * 100.0
+        );
         std::process::exit(1);
     } else {
-        println!("tick-instructions: every tick within {:.0} % of its baseline", TOLERANCE * 100.0);
+        println!(
+            "tick-instructions: every tick within {:.0} % of its baseline",
+            TOLERANCE * 100.0
+        );
     }
 }
