@@ -465,6 +465,37 @@ fn fingertip(c: &mut Criterion) {
     });
 }
 
+fn epos2(c: &mut Criterion) {
+    use haptix_epos2::bus::{decode_can_frame, encode_can_frame};
+    use haptix_epos2::{decode_tpdo1, encode_rpdo1};
+    // One servo cycle of four EPOS2 axes: four RPDO1 set-points and a SYNC encoded to SocketCAN
+    // can_frame records, four TPDO1 records decoded back (statusword, qc, mA).
+    let tpdo: [[u8; 16]; 4] = std::array::from_fn(|k| {
+        let f = encode_rpdo1(k as u8 + 1, 0x0137, 4800 * k as i32, 120);
+        let mut raw = encode_can_frame(&f, false);
+        raw[0] = 0x81 + k as u8; // 0x181.. : TPDO1 of nodes 1..4
+        raw
+    });
+    let mut k = 0i32;
+    c.bench_function("epos2/cycle_4_axes", |b| {
+        b.iter(|| {
+            k = k.wrapping_add(1);
+            let mut out = [[0u8; 16]; 5];
+            for (n, o) in out.iter_mut().take(4).enumerate() {
+                *o = encode_can_frame(&encode_rpdo1(n as u8 + 1, 0x000F, k + n as i32, 0), false);
+            }
+            out[4] = encode_can_frame(&haptix_epos2::canopen::sync_frame(), false);
+            let mut sum = 0i64;
+            for raw in &tpdo {
+                let f = decode_can_frame(black_box(raw), false).expect("frame");
+                let (sw, qc, ma) = decode_tpdo1(&f).expect("tpdo");
+                sum += i64::from(sw) + i64::from(qc) + i64::from(ma);
+            }
+            black_box((out, sum))
+        })
+    });
+}
+
 fn config() -> Criterion {
     // About 3 s a benchmark: the whole run stays well under two minutes on two cores.
     Criterion::default()
@@ -476,7 +507,7 @@ fn config() -> Criterion {
 criterion_group! {
     name = hot_paths;
     config = config();
-    targets = device, tick, servo, channel, predictive, metrics, c_api, fingertip
+    targets = device, tick, servo, channel, predictive, metrics, c_api, fingertip, epos2
 }
 criterion_main!(hot_paths);
 

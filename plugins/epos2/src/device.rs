@@ -1,0 +1,823 @@
+//! [`Epos2Slave`]: a haptix [`Slave`] built from one EPOS2 axis per joint, over any [`CanBus`].
+//! Bring-up and shutdown use SDO; the servo loop uses one RPDO1 per axis, one SYNC and one TPDO1
+//! per axis per tick (plus the host heartbeat every `heartbeat_ms`), never SDO.
+
+use std::time::Duration;
+
+use haptix::device::{Capabilities, DeviceStatus, Limits};
+use haptix::units::Aabb;
+use haptix::{Device, DeviceInfo, Error, Result, Roles, Slave, SlaveCommand, SlaveState, Vec3};
+
+use crate::bus::{BusError, CanBus, CanFrame};
+use crate::canopen::{
+    COB_EMCY, COB_HEARTBEAT, COB_RPDO1, COB_TPDO1, Emcy, MapEntry, NmtState, PdoConfig, SdoClient,
+    configure_pdo, heartbeat_frame, nmt, nmt_frame, sync_frame,
+};
+use crate::cia402::{AxisUnits, State, cw, mode, obj};
+use crate::pcap::Traced;
+
+/// How the axes are driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControlMode {
+    /// EPOS2 position mode (-1): the drive closes the position loop on 0x2062.
+    Position,
+    /// EPOS2 current mode (-3): the host sends currents (0x2030); positions are held by a host PD.
+    Current,
+}
+
+/// One joint: its node, its units, its limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisConfig {
+    /// CANopen node id (1..=127).
+    pub node: u8,
+    /// Which component of the slave's position vector this joint is (0, 1, 2).
+    pub component: usize,
+    /// Encoder, gear, lead, torque constant.
+    pub units: AxisUnits,
+    /// Joint limits (m or rad), enforced on the host.
+    pub min: f64,
+    /// See `min`.
+    pub max: f64,
+    /// Largest motor current (A), written to the drive's output current limit 0x6410:2.
+    pub max_current: f64,
+    /// Largest following error in position mode (m or rad), written to 0x6065.
+    pub max_following_error: f64,
+    /// Largest joint speed of the set-point (m/s or rad/s): position set-points are rate-limited.
+    pub max_velocity: f64,
+}
+
+/// Settings of the whole slave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SlaveConfig {
+    /// The joints.
+    pub axes: Vec<AxisConfig>,
+    /// How they are driven.
+    pub mode: ControlMode,
+    /// The node id the host's heartbeat is sent with.
+    pub host_node: u8,
+    /// Host heartbeat period (ms).
+    pub heartbeat_ms: u16,
+    /// The drives' consumer heartbeat time for the host (ms): silence this long stops them.
+    pub consumer_ms: u16,
+    /// The drives' heartbeat period (ms); the host faults after three missed.
+    pub node_heartbeat_ms: u16,
+    /// Host PD gains in current mode (N/m and N s/m, or per rad).
+    pub kp: f64,
+    /// See `kp`.
+    pub kd: f64,
+    /// SDO response timeout.
+    pub sdo_timeout: Duration,
+    /// Frames kept for the pcap trace (0: no trace).
+    pub trace_capacity: usize,
+    /// Consecutive cycles without an axis's TPDO after which the slave faults (10).
+    pub max_missed_tpdo: u32,
+}
+
+impl SlaveConfig {
+    /// The 1-DoF linear axis of the palpation setup: node 1 along z, RE 25 (kt 23.2 mN m/A) with
+    /// a 500-line encoder, a 4.8:1 gear on a 2 mm lead screw, +-30 mm travel, 3 A, set-points
+    /// rate-limited to 50 mm/s (7200 rpm at the motor), 2 mm following error, position mode.
+    pub fn palpation() -> SlaveConfig {
+        SlaveConfig {
+            axes: vec![AxisConfig {
+                node: 1,
+                component: 2,
+                units: AxisUnits {
+                    encoder_lines: 500,
+                    gear: 4.8,
+                    lead: Some(0.002),
+                    kt: 0.0232,
+                },
+                min: -0.03,
+                max: 0.03,
+                max_current: 3.0,
+                max_following_error: 0.002,
+                max_velocity: 0.05,
+            }],
+            mode: ControlMode::Position,
+            host_node: 127,
+            heartbeat_ms: 10,
+            consumer_ms: 50,
+            node_heartbeat_ms: 100,
+            kp: 2000.0,
+            kd: 20.0,
+            sdo_timeout: Duration::from_millis(100),
+            trace_capacity: 0,
+            max_missed_tpdo: 10,
+        }
+    }
+}
+
+/// RPDO1: controlword, position set-point (0x2062), current set-point (0x2030): 64 bits.
+pub const RPDO1_MAPPING: [MapEntry; 3] = [
+    (obj::CONTROLWORD, 0, 16),
+    (obj::POSITION_SETTING, 0, 32),
+    (obj::CURRENT_SETTING, 0, 16),
+];
+/// TPDO1: statusword, position actual (0x6064), current actual (0x6078): 64 bits.
+pub const TPDO1_MAPPING: [MapEntry; 3] = [
+    (obj::STATUSWORD, 0, 16),
+    (obj::POSITION_ACTUAL, 0, 32),
+    (obj::CURRENT_ACTUAL, 0, 16),
+];
+
+/// Encodes an RPDO1 (controlword, position qc, current mA).
+pub fn encode_rpdo1(node: u8, controlword: u16, position_qc: i32, current_ma: i16) -> CanFrame {
+    let (c, p, i) = (
+        controlword.to_le_bytes(),
+        position_qc.to_le_bytes(),
+        current_ma.to_le_bytes(),
+    );
+    CanFrame::new(
+        COB_RPDO1 + u16::from(node),
+        &[c[0], c[1], p[0], p[1], p[2], p[3], i[0], i[1]],
+    )
+    .expect("8 bytes")
+}
+
+/// Decodes a TPDO1 (statusword, position qc, current mA), `None` when it is not 8 bytes.
+pub fn decode_tpdo1(f: &CanFrame) -> Option<(u16, i32, i16)> {
+    let d = f.data();
+    if d.len() != 8 {
+        return None;
+    }
+    Some((
+        u16::from_le_bytes([d[0], d[1]]),
+        i32::from_le_bytes([d[2], d[3], d[4], d[5]]),
+        i16::from_le_bytes([d[6], d[7]]),
+    ))
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    cfg: AxisConfig,
+    statusword: u16,
+    position: f64,
+    velocity: f64,
+    current_ma: i16,
+    fresh: bool,
+    missed: u32,
+    setpoint_qc: i32,
+    setpoint: f64,
+    hold: f64,
+    command_ma: i16,
+    last_heartbeat: f64,
+}
+
+/// Counters of the bus traffic the host saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BusStats {
+    /// Frames that could not be decoded or had the wrong length for their COB-ID (not fatal).
+    pub malformed: u64,
+    /// Frames with a COB-ID this host does not use.
+    pub unexpected: u64,
+    /// EMCY messages received.
+    pub emcy: u64,
+    /// Ticks on which an axis's TPDO did not arrive.
+    pub missed_tpdo: u64,
+}
+
+/// The EPOS2 slave robot.
+#[derive(Debug)]
+pub struct Epos2Slave<B: CanBus> {
+    bus: Traced<B>,
+    cfg: SlaveConfig,
+    info: DeviceInfo,
+    axes: Vec<Axis>,
+    status: DeviceStatus,
+    fault: Option<String>,
+    dt: f64,
+    t: f64,
+    ticks: u64,
+    hb_every: u64,
+    stats: BusStats,
+    last_emcy: Option<Emcy>,
+    identity: Vec<(u32, u32)>,
+    last: SlaveCommand,
+}
+
+fn dev_err(message: impl Into<String>) -> Error {
+    Error::Device {
+        device: "epos2".into(),
+        message: message.into(),
+    }
+}
+
+impl<B: CanBus> Epos2Slave<B> {
+    /// Brings the drives on `bus` to a configured, powered-off state: checks each is a CiA 402
+    /// drive, sets the current limit, following error, mode, heartbeats and PDO mappings by SDO,
+    /// and leaves the power stage disabled (forces off until `start`).
+    pub fn open(bus: B, id: &str, cfg: SlaveConfig) -> Result<Self> {
+        if cfg.axes.is_empty() || cfg.axes.len() > 3 {
+            return Err(Error::config("epos2: 1 to 3 axes"));
+        }
+        let mut ws = Aabb {
+            min: Vec3::ZERO,
+            max: Vec3::ZERO,
+        };
+        let mut max_force: f64 = 0.0;
+        let mut max_velocity: f64 = 0.0;
+        for (k, a) in cfg.axes.iter().enumerate() {
+            let u = a.units;
+            let fin = |v: f64| v.is_finite() && v > 0.0;
+            if !(1..=127).contains(&a.node)
+                || a.component > 2
+                || cfg.axes[..k]
+                    .iter()
+                    .any(|b| b.node == a.node || b.component == a.component)
+                || u.encoder_lines == 0
+                || !fin(u.gear)
+                || !fin(u.kt)
+                || !u.lead.is_none_or(fin)
+                || !(a.min.is_finite() && a.max.is_finite() && a.min < a.max)
+                || !fin(a.max_current)
+                || !fin(a.max_following_error)
+                || !fin(a.max_velocity)
+            {
+                return Err(Error::config(format!("epos2: axis {k} is invalid: {a:?}")));
+            }
+            ws.min[a.component] = a.min;
+            ws.max[a.component] = a.max;
+            max_force = max_force.max(u.force_per_amp() * a.max_current);
+            max_velocity = max_velocity.max(a.max_velocity);
+        }
+        let info = DeviceInfo {
+            id: id.to_owned(),
+            name: format!("EPOS2 slave ({} axis)", cfg.axes.len()),
+            vendor: "maxon motor".into(),
+            model: "EPOS2".into(),
+            serial: String::new(),
+            roles: Roles::SLAVE,
+            capabilities: match cfg.mode {
+                ControlMode::Position => Capabilities::POSITION_CONTROL,
+                ControlMode::Current => {
+                    Capabilities::POSITION_CONTROL | Capabilities::FORCE_CONTROL
+                }
+            },
+            dof: cfg.axes.len() as u32,
+            limits: Limits {
+                max_force,
+                max_velocity,
+                max_fingertip_force: 0.0,
+                workspace: ws,
+            },
+        };
+        let axes = cfg
+            .axes
+            .iter()
+            .map(|a| Axis {
+                cfg: *a,
+                statusword: 0,
+                position: 0.0,
+                velocity: 0.0,
+                current_ma: 0,
+                fresh: false,
+                missed: 0,
+                setpoint_qc: 0,
+                setpoint: 0.0,
+                hold: 0.0,
+                command_ma: 0,
+                last_heartbeat: 0.0,
+            })
+            .collect();
+        let mut s = Epos2Slave {
+            bus: Traced::new(bus, cfg.trace_capacity),
+            cfg,
+            info,
+            axes,
+            status: DeviceStatus::Idle,
+            fault: None,
+            dt: 1e-3,
+            t: 0.0,
+            ticks: 0,
+            hb_every: 10,
+            stats: BusStats::default(),
+            last_emcy: None,
+            identity: Vec::new(),
+            last: SlaveCommand::Hold,
+        };
+        for k in 0..s.axes.len() {
+            s.configure_axis(k)?;
+        }
+        s.info.serial = s
+            .identity
+            .iter()
+            .map(|(_, sn)| format!("{sn:08X}"))
+            .collect::<Vec<_>>()
+            .join(",");
+        Ok(s)
+    }
+
+    fn sdo(&self, node: u8) -> SdoClient {
+        SdoClient {
+            node,
+            timeout: self.cfg.sdo_timeout,
+        }
+    }
+
+    fn write(&mut self, node: u8, index: u16, sub: u8, data: &[u8]) -> Result<()> {
+        let sdo = self.sdo(node);
+        let mut seen = Vec::new();
+        let r = sdo.download(&mut self.bus, index, sub, data, &mut |f| seen.push(f));
+        self.route_all(&seen);
+        Ok(r?)
+    }
+
+    fn read(&mut self, node: u8, index: u16, sub: u8) -> Result<u32> {
+        let sdo = self.sdo(node);
+        let mut seen = Vec::new();
+        let r = sdo.read_u32(&mut self.bus, index, sub, &mut |f| seen.push(f));
+        self.route_all(&seen);
+        Ok(r?)
+    }
+
+    fn route_all(&mut self, frames: &[CanFrame]) {
+        for f in frames {
+            self.route(f);
+        }
+    }
+
+    fn configure_axis(&mut self, k: usize) -> Result<()> {
+        let a = self.axes[k].cfg;
+        let n = a.node;
+        self.send(&nmt_frame(nmt::PRE_OPERATIONAL, n))?;
+        let device_type = self.read(n, obj::DEVICE_TYPE, 0)?;
+        if device_type & 0xFFFF != 402 {
+            return Err(dev_err(format!(
+                "node {n}: device type {device_type:#010x} is not a CiA 402 drive"
+            )));
+        }
+        let vendor = self.read(n, obj::IDENTITY, 1)?;
+        let serial = self.read(n, obj::IDENTITY, 4)?;
+        self.identity.push((vendor, serial));
+        self.write(n, obj::CONTROLWORD, 0, &cw::DISABLE_VOLTAGE.to_le_bytes())?;
+        let ma = (a.max_current * 1e3).round().min(f64::from(u16::MAX)) as u16;
+        self.write(n, obj::MOTOR_DATA, 2, &ma.to_le_bytes())?;
+        let fe = a.units.si_to_qc(a.max_following_error).unsigned_abs();
+        self.write(n, obj::MAX_FOLLOWING_ERROR, 0, &fe.to_le_bytes())?;
+        let m = match self.cfg.mode {
+            ControlMode::Position => mode::POSITION,
+            ControlMode::Current => mode::CURRENT,
+        };
+        self.write(n, obj::MODES, 0, &[m as u8])?;
+        self.write(
+            n,
+            obj::HEARTBEAT_PRODUCER,
+            0,
+            &self.cfg.node_heartbeat_ms.to_le_bytes(),
+        )?;
+        let sdo = self.sdo(n);
+        let mut seen = Vec::new();
+        let rpdo = PdoConfig {
+            comm_index: obj::RPDO1_COMM,
+            map_index: obj::RPDO1_MAP,
+            cob_id: COB_RPDO1 + u16::from(n),
+            transmission_type: 1,
+            entries: &RPDO1_MAPPING,
+        };
+        let tpdo = PdoConfig {
+            comm_index: obj::TPDO1_COMM,
+            map_index: obj::TPDO1_MAP,
+            cob_id: COB_TPDO1 + u16::from(n),
+            transmission_type: 1,
+            entries: &TPDO1_MAPPING,
+        };
+        let r = configure_pdo(&sdo, &mut self.bus, &rpdo, &mut |f| seen.push(f))
+            .and_then(|()| configure_pdo(&sdo, &mut self.bus, &tpdo, &mut |f| seen.push(f)));
+        self.route_all(&seen);
+        r?;
+        Ok(())
+    }
+
+    fn send(&mut self, f: &CanFrame) -> Result<()> {
+        self.bus.send(f).map_err(|e| self.bus_error(e))
+    }
+
+    fn bus_error(&mut self, e: BusError) -> Error {
+        let msg = e.to_string();
+        if matches!(e, BusError::BusOff) {
+            self.latch(format!("{msg}: all axes stopped"));
+        }
+        dev_err(msg)
+    }
+
+    /// Latches the fault and zeroes every axis: quick stop with current 0 by RPDO + SYNC.
+    fn latch(&mut self, reason: String) {
+        let first = self.fault.is_none();
+        if first {
+            self.fault = Some(reason);
+        }
+        self.status = DeviceStatus::Faulted;
+        if first {
+            self.zero_outputs();
+        }
+    }
+
+    fn zero_outputs(&mut self) {
+        for k in 0..self.axes.len() {
+            let a = &mut self.axes[k];
+            a.command_ma = 0;
+            let f = encode_rpdo1(a.cfg.node, cw::QUICK_STOP, a.setpoint_qc, 0);
+            let _ = self.bus.send(&f);
+        }
+        // The host is alive: its heartbeat goes on, so healthy drives do not fault as well.
+        if self.ticks.is_multiple_of(self.hb_every) {
+            let _ = self
+                .bus
+                .send(&heartbeat_frame(self.cfg.host_node, NmtState::Operational));
+        }
+        let _ = self.bus.send(&sync_frame());
+        self.ticks += 1;
+        self.poll();
+    }
+
+    fn route(&mut self, f: &CanFrame) {
+        let id = f.id();
+        if let Some(k) = self
+            .axes
+            .iter()
+            .position(|a| id == COB_TPDO1 + u16::from(a.cfg.node))
+        {
+            match decode_tpdo1(f) {
+                Some((sw, qc, ma)) => {
+                    let a = &mut self.axes[k];
+                    let x = a.cfg.units.qc_to_si(qc);
+                    if a.fresh || a.statusword != 0 {
+                        a.velocity = (x - a.position) / self.dt;
+                    }
+                    a.statusword = sw;
+                    a.position = x;
+                    a.current_ma = ma;
+                    a.fresh = true;
+                }
+                None => self.stats.malformed += 1,
+            }
+        } else if self
+            .axes
+            .iter()
+            .any(|a| id == COB_EMCY + u16::from(a.cfg.node))
+        {
+            match Emcy::decode(f) {
+                Some(e) => {
+                    self.stats.emcy += 1;
+                    if e.code != 0 {
+                        self.last_emcy = Some(e);
+                        self.latch(format!(
+                            "EMCY from node {}: error {:#06x} ({}), register {:#04x}; all axes stopped",
+                            e.node,
+                            e.code,
+                            e.meaning(),
+                            e.register
+                        ));
+                    }
+                }
+                None => self.stats.malformed += 1,
+            }
+        } else if let Some(k) = self
+            .axes
+            .iter()
+            .position(|a| id == COB_HEARTBEAT + u16::from(a.cfg.node))
+        {
+            if f.data().len() == 1 && NmtState::from_byte(f.data()[0]).is_some() {
+                self.axes[k].last_heartbeat = self.t;
+            } else {
+                self.stats.malformed += 1;
+            }
+        } else {
+            self.stats.unexpected += 1;
+        }
+    }
+
+    /// Marks the device as simulated (its capabilities say so).
+    pub fn set_simulated(&mut self) {
+        self.info.capabilities |= Capabilities::SIMULATED;
+    }
+
+    /// What the host counted on the bus.
+    pub fn stats(&self) -> BusStats {
+        self.stats
+    }
+
+    /// The last EMCY with a non-zero code.
+    pub fn last_emcy(&self) -> Option<Emcy> {
+        self.last_emcy
+    }
+
+    /// Why the device is faulted.
+    pub fn fault_reason(&self) -> Option<&str> {
+        self.fault.as_deref()
+    }
+
+    /// The statusword of each axis as last received.
+    pub fn statuswords(&self) -> Vec<u16> {
+        self.axes.iter().map(|a| a.statusword).collect()
+    }
+
+    /// The bus (a [`crate::sim::SimBus`] in tests) and its trace.
+    pub fn bus(&mut self) -> &mut Traced<B> {
+        &mut self.bus
+    }
+
+    /// Reads `index:sub` of joint `axis`'s drive by SDO `[main]` (never in the loop).
+    pub fn sdo_read(&mut self, axis: usize, index: u16, sub: u8) -> Result<Vec<u8>> {
+        let node = self
+            .axes
+            .get(axis)
+            .ok_or_else(|| Error::invalid("no such axis"))?
+            .cfg
+            .node;
+        let sdo = self.sdo(node);
+        let mut seen = Vec::new();
+        let r = sdo.upload(&mut self.bus, index, sub, &mut |f| seen.push(f));
+        self.route_all(&seen);
+        Ok(r?)
+    }
+
+    /// Writes `index:sub` of joint `axis`'s drive by SDO `[main]`.
+    pub fn sdo_write(&mut self, axis: usize, index: u16, sub: u8, data: &[u8]) -> Result<()> {
+        let node = self
+            .axes
+            .get(axis)
+            .ok_or_else(|| Error::invalid("no such axis"))?
+            .cfg
+            .node;
+        self.write(node, index, sub, data)
+    }
+
+    fn enable(&mut self, k: usize) -> Result<()> {
+        let n = self.axes[k].cfg.node;
+        let mut last = cw::DISABLE_VOLTAGE;
+        for _ in 0..8 {
+            let s = State::from_statusword(self.read(n, obj::STATUSWORD, 0)? as u16);
+            match s.next_towards_enabled(last) {
+                None => return Ok(()),
+                Some(c) => {
+                    self.write(n, obj::CONTROLWORD, 0, &c.to_le_bytes())?;
+                    last = c;
+                }
+            }
+        }
+        let sw = self.read(n, obj::STATUSWORD, 0)?;
+        Err(dev_err(format!(
+            "node {n}: cannot enable operation, statusword {sw:#06x}"
+        )))
+    }
+
+    fn poll(&mut self) {
+        loop {
+            match self.bus.recv() {
+                Ok(Some(f)) => self.route(&f),
+                Ok(None) => break,
+                Err(BusError::Malformed(_)) => self.stats.malformed += 1,
+                Err(e) => {
+                    let _ = self.bus_error(e);
+                    break;
+                }
+            }
+        }
+    }
+
+    fn state(&self) -> SlaveState {
+        let mut p = Vec3::ZERO;
+        let mut v = Vec3::ZERO;
+        for a in &self.axes {
+            p[a.cfg.component] = a.position;
+            v[a.cfg.component] = a.velocity;
+        }
+        SlaveState {
+            t: self.t,
+            position: p,
+            velocity: v,
+            contact_force: Vec3::ZERO,
+        }
+    }
+}
+
+impl<B: CanBus> Device for Epos2Slave<B> {
+    fn info(&self) -> &DeviceInfo {
+        &self.info
+    }
+
+    fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
+        if !(servo_rate_hz.is_finite() && (10.0..=10_000.0).contains(&servo_rate_hz)) {
+            return Err(Error::invalid("epos2: servo rate must be 10 Hz to 10 kHz"));
+        }
+        self.dt = 1.0 / servo_rate_hz;
+        self.hb_every = ((f64::from(self.cfg.heartbeat_ms) * 1e-3 / self.dt).round() as u64).max(1);
+        self.fault = None;
+        self.status = DeviceStatus::Idle;
+        let period_us = (self.dt * 1e6).round() as u32;
+        let consumer = u32::from(self.cfg.host_node) << 16 | u32::from(self.cfg.consumer_ms);
+        for k in 0..self.axes.len() {
+            let n = self.axes[k].cfg.node;
+            self.write(n, obj::CYCLE_PERIOD, 0, &period_us.to_le_bytes())?;
+            self.write(n, obj::CURRENT_SETTING, 0, &0i16.to_le_bytes())?;
+            let qc = self.read(n, obj::POSITION_ACTUAL, 0)? as i32;
+            self.write(n, obj::POSITION_SETTING, 0, &qc.to_le_bytes())?;
+            let a = &mut self.axes[k];
+            a.setpoint_qc = qc;
+            a.position = a.cfg.units.qc_to_si(qc);
+            a.setpoint = a.position;
+            a.hold = a.position;
+            a.velocity = 0.0;
+            a.command_ma = 0;
+            a.statusword = 0;
+            a.fresh = false;
+            a.last_heartbeat = self.t;
+            // The host heartbeat goes out before the consumer is armed.
+            self.send(&heartbeat_frame(self.cfg.host_node, NmtState::Operational))?;
+            self.write(n, obj::HEARTBEAT_CONSUMER, 1, &consumer.to_le_bytes())?;
+            self.enable(k)?;
+            self.send(&nmt_frame(nmt::START, n))?;
+        }
+        self.last_emcy = None;
+        self.last = SlaveCommand::Hold;
+        self.status = DeviceStatus::Running;
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<()> {
+        // Forces first, by PDO (quick stop, current 0), then power off by SDO.
+        self.zero_outputs();
+        let was_running = self.status == DeviceStatus::Running;
+        if self.status != DeviceStatus::Faulted {
+            self.status = DeviceStatus::Idle;
+        }
+        let mut first_err = None;
+        for k in 0..self.axes.len() {
+            let n = self.axes[k].cfg.node;
+            let r = self
+                .write(n, obj::CONTROLWORD, 0, &cw::DISABLE_VOLTAGE.to_le_bytes())
+                .and_then(|()| self.write(n, obj::HEARTBEAT_CONSUMER, 1, &0u32.to_le_bytes()));
+            let _ = self.send(&nmt_frame(nmt::PRE_OPERATIONAL, n));
+            if let Err(e) = r {
+                first_err.get_or_insert(e);
+            }
+        }
+        match first_err {
+            Some(e) if was_running => Err(e),
+            _ => Ok(()),
+        }
+    }
+
+    fn status(&self) -> DeviceStatus {
+        self.status
+    }
+
+    fn as_slave(&mut self) -> Option<&mut dyn Slave> {
+        Some(self)
+    }
+}
+
+impl<B: CanBus> Slave for Epos2Slave<B> {
+    fn exchange(&mut self, command: Option<&SlaveCommand>) -> Result<SlaveState> {
+        if let Some(c) = command
+            && let Err(e) = c.validate()
+        {
+            for a in &mut self.axes {
+                a.hold = a.position;
+                a.setpoint = a.position;
+                a.setpoint_qc = a.cfg.units.si_to_qc(a.position);
+                a.command_ma = 0;
+            }
+            self.last = SlaveCommand::Hold;
+            if self.status == DeviceStatus::Running {
+                for k in 0..self.axes.len() {
+                    let a = &self.axes[k];
+                    let f = encode_rpdo1(a.cfg.node, cw::ENABLE_OPERATION, a.setpoint_qc, 0);
+                    let _ = self.bus.send(&f);
+                }
+            }
+            return Err(e);
+        }
+        match self.status {
+            DeviceStatus::Running => {}
+            DeviceStatus::Faulted => {
+                self.zero_outputs();
+                return Err(Error::Faulted {
+                    device: self.info.id.clone(),
+                    reason: self.fault.clone().unwrap_or_default(),
+                });
+            }
+            DeviceStatus::Idle => return Err(Error::NotStarted(self.info.id.clone())),
+        }
+        let mode = self.cfg.mode;
+        let (kp, kd, dt) = (self.cfg.kp, self.cfg.kd, self.dt);
+        if let (ControlMode::Position, Some(SlaveCommand::Force(_))) = (mode, command) {
+            return Err(Error::Unsupported(
+                "epos2 in position mode takes position commands (configure mode = \"current\")"
+                    .into(),
+            ));
+        }
+        // `None` keeps the last command: a position ramp keeps ramping, a hold keeps holding.
+        let cmd = command.copied().unwrap_or(self.last);
+        let latch_hold =
+            matches!(command, Some(SlaveCommand::Hold)) && self.last != SlaveCommand::Hold;
+        self.last = cmd;
+        for a in &mut self.axes {
+            let c = a.cfg.component;
+            let target = match cmd {
+                SlaveCommand::Position { position, .. } => position[c].clamp(a.cfg.min, a.cfg.max),
+                SlaveCommand::Hold => {
+                    if latch_hold {
+                        a.hold = a.position.clamp(a.cfg.min, a.cfg.max);
+                    }
+                    a.hold
+                }
+                SlaveCommand::Force(_) => a.position.clamp(a.cfg.min, a.cfg.max),
+            };
+            let target_velocity = match cmd {
+                SlaveCommand::Position { velocity, .. } => velocity[c],
+                _ => 0.0,
+            };
+            match (mode, cmd) {
+                (ControlMode::Current, SlaveCommand::Force(force)) => {
+                    let mut f = force[c];
+                    // Joint limits: no force that pushes further beyond a limit.
+                    if (a.position >= a.cfg.max && f > 0.0) || (a.position <= a.cfg.min && f < 0.0)
+                    {
+                        f = 0.0;
+                    }
+                    a.command_ma = current_ma(&a.cfg, f);
+                    a.hold = target;
+                }
+                (ControlMode::Current, _) => {
+                    let f = kp * (target - a.position) + kd * (target_velocity - a.velocity);
+                    a.command_ma = current_ma(&a.cfg, f);
+                }
+                (ControlMode::Position, _) => {
+                    // Rate-limited set-point, inside the joint limits.
+                    let step = a.cfg.max_velocity * dt;
+                    a.setpoint = target.clamp(a.setpoint - step, a.setpoint + step);
+                    a.setpoint_qc = a.cfg.units.si_to_qc(a.setpoint);
+                }
+            }
+            a.fresh = false;
+        }
+        for k in 0..self.axes.len() {
+            let a = &self.axes[k];
+            let f = encode_rpdo1(
+                a.cfg.node,
+                cw::ENABLE_OPERATION,
+                a.setpoint_qc,
+                a.command_ma,
+            );
+            self.send(&f)?;
+        }
+        if self.ticks.is_multiple_of(self.hb_every) {
+            self.send(&heartbeat_frame(self.cfg.host_node, NmtState::Operational))?;
+        }
+        self.send(&sync_frame())?;
+        self.ticks += 1;
+        self.t += dt;
+        self.poll();
+        let hb_limit = 3.0 * f64::from(self.cfg.node_heartbeat_ms) * 1e-3;
+        for k in 0..self.axes.len() {
+            let a = self.axes[k];
+            if !a.fresh {
+                self.stats.missed_tpdo += 1;
+                self.axes[k].missed += 1;
+                if self.axes[k].missed >= self.cfg.max_missed_tpdo {
+                    let n = self.cfg.max_missed_tpdo;
+                    self.latch(format!(
+                        "node {}: no TPDO for {n} cycles; all axes stopped",
+                        a.cfg.node
+                    ));
+                }
+            } else {
+                self.axes[k].missed = 0;
+                let s = State::from_statusword(a.statusword);
+                if s != State::OperationEnabled {
+                    self.latch(format!(
+                        "node {}: drive left operation enabled (statusword {:#06x}, {s:?}); all axes stopped",
+                        a.cfg.node, a.statusword
+                    ));
+                }
+            }
+            if self.cfg.node_heartbeat_ms > 0 && self.t - a.last_heartbeat > hb_limit {
+                self.latch(format!(
+                    "node {}: heartbeat lost; all axes stopped",
+                    a.cfg.node
+                ));
+            }
+        }
+        if self.status == DeviceStatus::Faulted {
+            return Err(Error::Faulted {
+                device: self.info.id.clone(),
+                reason: self.fault.clone().unwrap_or_default(),
+            });
+        }
+        Ok(self.state())
+    }
+}
+
+fn current_ma(a: &AxisConfig, f: f64) -> i16 {
+    let max = (a.max_current * 1e3).round().min(32767.0) as i16;
+    a.units.si_to_ma(f).clamp(-max, max)
+}
+
+impl<B: CanBus> Drop for Epos2Slave<B> {
+    fn drop(&mut self) {
+        let _ = self.stop();
+    }
+}

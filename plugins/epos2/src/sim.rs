@@ -1,0 +1,910 @@
+//! A simulated EPOS2 node that follows the drive's documented behaviour: object dictionary, NMT
+//! states, SDO server with aborts, RPDO1/TPDO1 with mapping, SYNC, heartbeat producer and
+//! consumer (a lost host heartbeat is a fault with quick stop and EMCY 0x8130), the CiA 402 state
+//! machine with the EPOS2 statusword values, position / velocity / current modes, a DC motor with
+//! an encoder, and the following-error fault (EMCY 0x8611). [`SimBus`] puts nodes on an
+//! in-memory bus and runs them whenever the host sends, so tests are deterministic.
+//!
+//! Simulated time advances by the communication cycle period (0x1006) on each SYNC, and by
+//! [`SimNode::advance`] (time passing without SYNC, e.g. a host that died).
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+
+use crate::bus::{BusError, CanBus, CanFrame, MemBus};
+use crate::canopen::{
+    COB_HEARTBEAT, COB_NMT, COB_RPDO1, COB_SDO_RX, COB_SDO_TX, COB_SYNC, COB_TPDO1, Emcy, NmtState,
+    abort, heartbeat_frame, nmt,
+};
+use crate::cia402::{State, cw, mode, obj, sw};
+
+/// Physical and firmware parameters of a simulated axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimParams {
+    /// Node id (1..=127).
+    pub node: u8,
+    /// Encoder lines per motor revolution.
+    pub encoder_lines: u32,
+    /// Torque constant (N m / A).
+    pub kt: f64,
+    /// Inertia at the motor shaft, load included (kg m^2).
+    pub inertia: f64,
+    /// Viscous friction at the motor shaft (N m s / rad).
+    pub damping: f64,
+    /// Position-mode loop natural frequency (Hz) and damping ratio.
+    pub position_bandwidth_hz: f64,
+    /// Position-mode loop damping ratio.
+    pub position_zeta: f64,
+}
+
+impl SimParams {
+    /// A Maxon RE 25 (rotor 1.08 g cm^2, with gear and screw about 2 g cm^2 at the motor) with a
+    /// 500-line encoder on an EPOS2 24/5 at `node`.
+    pub fn re25(node: u8) -> SimParams {
+        SimParams {
+            node,
+            encoder_lines: 500,
+            kt: 0.0232,
+            inertia: 2.0e-6,
+            damping: 2.0e-5,
+            position_bandwidth_hz: 20.0,
+            position_zeta: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Access {
+    Ro,
+    Rw,
+}
+
+#[derive(Debug, Clone)]
+struct Entry {
+    access: Access,
+    data: Vec<u8>,
+}
+
+/// Counters of what the node saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeStats {
+    /// Frames addressed to the node that it could not use (wrong length, bad command).
+    pub malformed: u64,
+    /// SYNCs processed.
+    pub syncs: u64,
+    /// TPDOs sent.
+    pub tpdos: u64,
+    /// EMCYs sent.
+    pub emcys: u64,
+}
+
+#[derive(Debug)]
+enum Segmented {
+    Upload {
+        index: u16,
+        sub: u8,
+        data: Vec<u8>,
+        pos: usize,
+        toggle: u8,
+    },
+    Download {
+        index: u16,
+        sub: u8,
+        size: usize,
+        data: Vec<u8>,
+        toggle: u8,
+    },
+}
+
+/// One simulated EPOS2.
+#[derive(Debug)]
+pub struct SimNode {
+    p: SimParams,
+    od: BTreeMap<(u16, u8), Entry>,
+    nmt: NmtState,
+    state: State,
+    last_cw: u16,
+    t: f64,
+    theta: f64,
+    omega: f64,
+    current: f64,
+    hb_due: f64,
+    host_hb_last: Option<f64>,
+    heartbeat_lost: bool,
+    pending_rpdo: Option<CanFrame>,
+    seg: Option<Segmented>,
+    error_code: u16,
+    stats: NodeStats,
+}
+
+fn le(v: u32, n: usize) -> Vec<u8> {
+    v.to_le_bytes()[..n].to_vec()
+}
+
+impl SimNode {
+    /// A node after power-on: it sends its boot-up message into `out` and is pre-operational.
+    pub fn new(p: SimParams, out: &mut Vec<CanFrame>) -> SimNode {
+        let mut n = SimNode {
+            p,
+            od: BTreeMap::new(),
+            nmt: NmtState::PreOperational,
+            state: State::SwitchOnDisabled,
+            last_cw: 0,
+            t: 0.0,
+            theta: 0.0,
+            omega: 0.0,
+            current: 0.0,
+            hb_due: 0.0,
+            host_hb_last: None,
+            heartbeat_lost: false,
+            pending_rpdo: None,
+            seg: None,
+            error_code: 0,
+            stats: NodeStats::default(),
+        };
+        n.reset_od();
+        out.push(heartbeat_frame(p.node, NmtState::BootUp));
+        n
+    }
+
+    fn reset_od(&mut self) {
+        use Access::*;
+        let id = u32::from(self.p.node);
+        let mut e = |i: u16, s: u8, a: Access, d: Vec<u8>| {
+            self.od.insert((i, s), Entry { access: a, data: d });
+        };
+        e(obj::DEVICE_TYPE, 0, Ro, le(0x0002_0192, 4)); // CiA 402 servo drive
+        e(obj::ERROR_REGISTER, 0, Ro, vec![0]);
+        e(obj::CYCLE_PERIOD, 0, Rw, le(0, 4));
+        e(0x1008, 0, Ro, b"EPOS2 24/5".to_vec()); // manufacturer device name
+        e(obj::HEARTBEAT_CONSUMER, 0, Ro, vec![1]);
+        e(obj::HEARTBEAT_CONSUMER, 1, Rw, le(0, 4));
+        e(obj::HEARTBEAT_PRODUCER, 0, Rw, le(0, 2));
+        e(obj::IDENTITY, 0, Ro, vec![4]);
+        e(obj::IDENTITY, 1, Ro, le(0x0000_00FB, 4)); // maxon motor's vendor id
+        e(obj::IDENTITY, 2, Ro, le(0x2031_0000, 4));
+        e(obj::IDENTITY, 3, Ro, le(0x2126_0000, 4));
+        e(obj::IDENTITY, 4, Ro, le(0x0901_0000 + id, 4));
+        e(obj::RPDO1_COMM, 0, Ro, vec![2]);
+        e(obj::RPDO1_COMM, 1, Rw, le(u32::from(COB_RPDO1) + id, 4));
+        e(obj::RPDO1_COMM, 2, Rw, vec![255]);
+        e(obj::TPDO1_COMM, 0, Ro, vec![2]);
+        e(obj::TPDO1_COMM, 1, Rw, le(u32::from(COB_TPDO1) + id, 4));
+        e(obj::TPDO1_COMM, 2, Rw, vec![255]);
+        for m in [obj::RPDO1_MAP, obj::TPDO1_MAP] {
+            e(m, 0, Rw, vec![0]);
+            for s in 1..=8 {
+                e(m, s, Rw, le(0, 4));
+            }
+        }
+        e(obj::CURRENT_SETTING, 0, Rw, le(0, 2));
+        e(obj::POSITION_SETTING, 0, Rw, le(0, 4));
+        e(obj::VELOCITY_SETTING, 0, Rw, le(0, 4));
+        e(obj::CONTROLWORD, 0, Rw, le(0, 2));
+        e(
+            obj::STATUSWORD,
+            0,
+            Ro,
+            le(u32::from(sw::SWITCH_ON_DISABLED), 2),
+        );
+        e(obj::MODES, 0, Rw, vec![mode::PROFILE_POSITION as u8]);
+        e(
+            obj::MODES_DISPLAY,
+            0,
+            Ro,
+            vec![mode::PROFILE_POSITION as u8],
+        );
+        e(obj::POSITION_ACTUAL, 0, Ro, le(0, 4));
+        e(obj::MAX_FOLLOWING_ERROR, 0, Rw, le(2000, 4));
+        e(obj::VELOCITY_ACTUAL, 0, Ro, le(0, 4));
+        e(obj::CURRENT_ACTUAL, 0, Ro, le(0, 2));
+        e(obj::MOTOR_DATA, 0, Ro, vec![5]);
+        e(obj::MOTOR_DATA, 1, Rw, le(1500, 2)); // continuous current limit (mA)
+        e(obj::MOTOR_DATA, 2, Rw, le(3000, 2)); // output current limit (mA)
+        e(obj::MOTOR_DATA, 3, Rw, vec![1]);
+        e(obj::MOTOR_DATA, 4, Rw, le(12000, 4));
+        e(obj::MOTOR_DATA, 5, Rw, le(40, 2));
+    }
+
+    fn get(&self, i: u16, s: u8) -> u32 {
+        let d = &self.od[&(i, s)].data;
+        let mut b = [0u8; 4];
+        b[..d.len().min(4)].copy_from_slice(&d[..d.len().min(4)]);
+        u32::from_le_bytes(b)
+    }
+
+    fn set(&mut self, i: u16, s: u8, v: u32) {
+        let e = self.od.get_mut(&(i, s)).expect("object");
+        let n = e.data.len();
+        e.data.copy_from_slice(&v.to_le_bytes()[..n]);
+    }
+
+    /// The node id.
+    pub fn node(&self) -> u8 {
+        self.p.node
+    }
+    /// The NMT state.
+    pub fn nmt_state(&self) -> NmtState {
+        self.nmt
+    }
+    /// The CiA 402 state.
+    pub fn state(&self) -> State {
+        self.state
+    }
+    /// The statusword.
+    pub fn statusword(&self) -> u16 {
+        self.get(obj::STATUSWORD, 0) as u16
+    }
+    /// The motor current (A) the drive applies.
+    pub fn current(&self) -> f64 {
+        self.current
+    }
+    /// The motor speed (rad/s).
+    pub fn speed(&self) -> f64 {
+        self.omega
+    }
+    /// The encoder position (qc).
+    pub fn position_qc(&self) -> i32 {
+        self.qc()
+    }
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+    /// What it counted.
+    pub fn stats(&self) -> NodeStats {
+        self.stats
+    }
+    /// The last error code it reported by EMCY (0 = none).
+    pub fn error_code(&self) -> u16 {
+        self.error_code
+    }
+    /// Whether the consumer heartbeat of the host has expired.
+    pub fn heartbeat_lost(&self) -> bool {
+        self.heartbeat_lost
+    }
+
+    /// Puts the drive into fault with `code` (sent as EMCY), as a hardware fault would.
+    pub fn inject_fault(&mut self, code: u16, out: &mut Vec<CanFrame>) {
+        self.fault(code, out);
+    }
+
+    fn qc(&self) -> i32 {
+        (self.theta / std::f64::consts::TAU * 4.0 * f64::from(self.p.encoder_lines)).round() as i32
+    }
+
+    fn fault(&mut self, code: u16, out: &mut Vec<CanFrame>) {
+        if matches!(self.state, State::Fault | State::FaultReactionActive) {
+            return;
+        }
+        self.state = if self.omega.abs() < 1.0 {
+            State::Fault
+        } else {
+            State::FaultReactionActive
+        };
+        self.error_code = code;
+        let reg = if code & 0xFF00 == 0x8100 { 0x11 } else { 0x01 }
+            | if code == 0x8611 { 0x20 } else { 0 };
+        self.set(obj::ERROR_REGISTER, 0, reg);
+        out.push(
+            Emcy {
+                node: self.p.node,
+                code,
+                register: reg as u8,
+            }
+            .encode(),
+        );
+        self.stats.emcys += 1;
+        self.update_statusword();
+    }
+
+    fn update_statusword(&mut self) {
+        let base = match self.state {
+            State::NotReadyToSwitchOn => sw::NOT_READY,
+            State::SwitchOnDisabled => sw::SWITCH_ON_DISABLED,
+            State::ReadyToSwitchOn => sw::READY_TO_SWITCH_ON,
+            State::SwitchedOn => sw::SWITCHED_ON,
+            State::OperationEnabled => sw::OPERATION_ENABLED,
+            State::QuickStopActive => sw::QUICK_STOP_ACTIVE,
+            State::FaultReactionActive => sw::FAULT_REACTION,
+            State::Fault => sw::FAULT,
+        };
+        let fe = if self.error_code == 0x8611 {
+            sw::FOLLOWING_ERROR_BIT
+        } else {
+            0
+        };
+        self.set(obj::STATUSWORD, 0, u32::from(base | fe));
+        self.set(obj::POSITION_ACTUAL, 0, self.qc() as u32);
+        let rpm = (self.omega * 60.0 / std::f64::consts::TAU).round() as i32;
+        self.set(obj::VELOCITY_ACTUAL, 0, rpm as u32);
+        self.set(
+            obj::CURRENT_ACTUAL,
+            0,
+            u32::from((self.current * 1e3).round() as i16 as u16),
+        );
+    }
+
+    fn controlword(&mut self, c: u16) {
+        let rising_reset = c & cw::FAULT_RESET != 0 && self.last_cw & cw::FAULT_RESET == 0;
+        self.last_cw = c;
+        let s = self.state;
+        self.state = match s {
+            State::Fault if rising_reset => {
+                self.error_code = 0;
+                self.heartbeat_lost = false;
+                self.set(obj::ERROR_REGISTER, 0, 0);
+                State::SwitchOnDisabled
+            }
+            State::Fault | State::FaultReactionActive | State::NotReadyToSwitchOn => s,
+            _ if c & 0x02 == 0 => State::SwitchOnDisabled, // disable voltage
+            State::QuickStopActive => s,
+            _ if c & 0x06 == 0x02 => {
+                // quick stop
+                if s == State::OperationEnabled {
+                    State::QuickStopActive
+                } else {
+                    State::SwitchOnDisabled
+                }
+            }
+            _ if c & 0x87 == 0x06 => State::ReadyToSwitchOn, // shutdown
+            State::ReadyToSwitchOn | State::SwitchedOn | State::OperationEnabled
+                if c & 0x8F == 0x07 =>
+            {
+                State::SwitchedOn
+            } // switch on / disable operation
+            State::SwitchedOn | State::OperationEnabled if c & 0x8F == 0x0F => {
+                if s != State::OperationEnabled {
+                    // Enabling in position mode holds the present position.
+                    self.set(obj::POSITION_SETTING, 0, self.qc() as u32);
+                }
+                State::OperationEnabled
+            }
+            State::ReadyToSwitchOn if c & 0x8F == 0x0F => State::SwitchedOn,
+            _ => s,
+        };
+        self.update_statusword();
+    }
+
+    /// Handles one frame from the bus; responses go to `out`.
+    pub fn on_frame(&mut self, f: &CanFrame, out: &mut Vec<CanFrame>) {
+        let id = self.p.node;
+        match f.id() {
+            COB_NMT => self.on_nmt(f, out),
+            COB_SYNC if self.nmt == NmtState::Operational => self.on_sync(out),
+            x if x == COB_SDO_RX + u16::from(id) && self.nmt != NmtState::Stopped => {
+                self.on_sdo(f, out)
+            }
+            x if x == self.get(obj::RPDO1_COMM, 1) as u16
+                && self.get(obj::RPDO1_COMM, 1) & 0x8000_0000 == 0
+                && self.nmt == NmtState::Operational =>
+            {
+                if f.data().len() != self.rpdo_len() {
+                    self.stats.malformed += 1;
+                } else if self.get(obj::RPDO1_COMM, 2) <= 240 {
+                    self.pending_rpdo = Some(*f);
+                } else {
+                    self.apply_rpdo(f);
+                }
+            }
+            x if (COB_HEARTBEAT..COB_HEARTBEAT + 128).contains(&x) => {
+                let consumer = self.get(obj::HEARTBEAT_CONSUMER, 1);
+                let watched = ((consumer >> 16) & 0x7F) as u16;
+                if consumer & 0xFFFF != 0 && x == COB_HEARTBEAT + watched {
+                    if f.data().len() == 1 {
+                        self.host_hb_last = Some(self.t);
+                    } else {
+                        self.stats.malformed += 1;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn on_nmt(&mut self, f: &CanFrame, out: &mut Vec<CanFrame>) {
+        let d = f.data();
+        if d.len() != 2 {
+            self.stats.malformed += 1;
+            return;
+        }
+        if d[1] != 0 && d[1] != self.p.node {
+            return;
+        }
+        match d[0] {
+            nmt::START => self.nmt = NmtState::Operational,
+            nmt::STOP => self.nmt = NmtState::Stopped,
+            nmt::PRE_OPERATIONAL => self.nmt = NmtState::PreOperational,
+            nmt::RESET_NODE | nmt::RESET_COMMUNICATION => {
+                if d[0] == nmt::RESET_NODE {
+                    *self = SimNode::new(self.p, out);
+                    return;
+                }
+                let keep: Vec<_> = self.od.iter().map(|(k, v)| (*k, v.clone())).collect();
+                self.reset_od();
+                for (k, v) in keep {
+                    if k.0 < 0x1000 || k.0 >= 0x2000 {
+                        self.od.insert(k, v);
+                    }
+                }
+                self.nmt = NmtState::PreOperational;
+                self.host_hb_last = None;
+                out.push(heartbeat_frame(self.p.node, NmtState::BootUp));
+            }
+            _ => self.stats.malformed += 1,
+        }
+    }
+
+    fn map_entries(&self, map: u16) -> Vec<(u16, u8, usize)> {
+        (1..=self.get(map, 0) as u8)
+            .map(|s| {
+                let v = self.get(map, s);
+                ((v >> 16) as u16, (v >> 8) as u8, (v & 0xFF) as usize / 8)
+            })
+            .collect()
+    }
+
+    fn rpdo_len(&self) -> usize {
+        self.map_entries(obj::RPDO1_MAP).iter().map(|e| e.2).sum()
+    }
+
+    fn apply_rpdo(&mut self, f: &CanFrame) {
+        let mut pos = 0;
+        for (i, s, n) in self.map_entries(obj::RPDO1_MAP) {
+            let mut b = [0u8; 4];
+            b[..n].copy_from_slice(&f.data()[pos..pos + n]);
+            pos += n;
+            let v = u32::from_le_bytes(b);
+            if (i, s) == (obj::CONTROLWORD, 0) {
+                self.set(i, s, v);
+                self.controlword(v as u16);
+            } else {
+                self.set(i, s, v);
+            }
+        }
+    }
+
+    fn on_sync(&mut self, out: &mut Vec<CanFrame>) {
+        self.stats.syncs += 1;
+        if let Some(f) = self.pending_rpdo.take() {
+            self.apply_rpdo(&f);
+        }
+        let cob = self.get(obj::TPDO1_COMM, 1);
+        if cob & 0x8000_0000 == 0 && (1..=240).contains(&self.get(obj::TPDO1_COMM, 2)) {
+            let mut data = Vec::with_capacity(8);
+            for (i, s, n) in self.map_entries(obj::TPDO1_MAP) {
+                data.extend_from_slice(&self.get(i, s).to_le_bytes()[..n]);
+            }
+            out.push(CanFrame::new(cob as u16, &data).expect("mapping <= 8 bytes"));
+            self.stats.tpdos += 1;
+        }
+        let period = match self.get(obj::CYCLE_PERIOD, 0) {
+            0 => 1e-3,
+            us => f64::from(us) * 1e-6,
+        };
+        self.advance(period, out);
+    }
+
+    fn sdo_abort(&mut self, index: u16, sub: u8, code: u32, out: &mut Vec<CanFrame>) {
+        self.seg = None;
+        out.push(sdo_frame(self.p.node, 0x80, index, sub, code.to_le_bytes()));
+    }
+
+    fn check(&self, index: u16, sub: u8, write: bool) -> Result<usize, u32> {
+        match self.od.get(&(index, sub)) {
+            Some(e) if write && e.access == Access::Ro => Err(abort::READ_ONLY),
+            Some(e) => Ok(e.data.len()),
+            None if self.od.keys().any(|k| k.0 == index) => Err(abort::NO_SUBINDEX),
+            None => Err(abort::NO_OBJECT),
+        }
+    }
+
+    fn write(&mut self, index: u16, sub: u8, data: &[u8]) -> Result<(), u32> {
+        let len = self.check(index, sub, true)?;
+        if data.len() != len {
+            return Err(abort::LENGTH);
+        }
+        let mut b = [0u8; 4];
+        b[..len.min(4)].copy_from_slice(&data[..len.min(4)]);
+        let v = u32::from_le_bytes(b);
+        let pdo_valid = |n: &SimNode, comm: u16| n.get(comm, 1) & 0x8000_0000 == 0;
+        match index {
+            obj::MODES => {
+                let m = v as u8 as i8;
+                if ![
+                    mode::POSITION,
+                    mode::VELOCITY,
+                    mode::CURRENT,
+                    mode::PROFILE_POSITION,
+                    mode::PROFILE_VELOCITY,
+                    mode::HOMING,
+                ]
+                .contains(&m)
+                {
+                    return Err(abort::VALUE);
+                }
+                self.set(obj::MODES_DISPLAY, 0, v);
+            }
+            obj::RPDO1_MAP if pdo_valid(self, obj::RPDO1_COMM) => return Err(abort::CANNOT_STORE),
+            obj::TPDO1_MAP if pdo_valid(self, obj::TPDO1_COMM) => return Err(abort::CANNOT_STORE),
+            obj::RPDO1_MAP | obj::TPDO1_MAP if sub == 0 => {
+                let mut bits = 0;
+                for s in 1..=v as u8 {
+                    bits += self.get(index, s) & 0xFF;
+                }
+                if v > 8 || bits > 64 {
+                    return Err(abort::PDO_LENGTH);
+                }
+            }
+            obj::RPDO1_MAP | obj::TPDO1_MAP => {
+                let (i, s, bits) = ((v >> 16) as u16, (v >> 8) as u8, v & 0xFF);
+                match self.od.get(&(i, s)) {
+                    Some(e) if e.data.len() * 8 == bits as usize && e.data.len() <= 4 => {}
+                    _ => return Err(abort::NOT_MAPPABLE),
+                }
+            }
+            obj::CONTROLWORD => {
+                self.set(index, sub, v);
+                self.controlword(v as u16);
+                return Ok(());
+            }
+            _ => {}
+        }
+        self.od
+            .get_mut(&(index, sub))
+            .expect("checked")
+            .data
+            .copy_from_slice(data);
+        Ok(())
+    }
+
+    fn on_sdo(&mut self, f: &CanFrame, out: &mut Vec<CanFrame>) {
+        let d = f.data();
+        if d.len() != 8 {
+            self.stats.malformed += 1;
+            return;
+        }
+        let index = u16::from_le_bytes([d[1], d[2]]);
+        let sub = d[3];
+        match d[0] >> 5 {
+            1 => {
+                if d[0] & 0x02 != 0 {
+                    let n = if d[0] & 1 != 0 {
+                        4 - usize::from((d[0] >> 2) & 3)
+                    } else {
+                        4
+                    };
+                    match self.write(index, sub, &d[4..4 + n]) {
+                        Ok(()) => out.push(sdo_frame(self.p.node, 0x60, index, sub, [0; 4])),
+                        Err(c) => self.sdo_abort(index, sub, c, out),
+                    }
+                } else {
+                    let size = u32::from_le_bytes([d[4], d[5], d[6], d[7]]) as usize;
+                    match self.check(index, sub, true) {
+                        Ok(len) if d[0] & 1 != 0 && size != len => {
+                            self.sdo_abort(index, sub, abort::LENGTH, out)
+                        }
+                        Ok(_) => {
+                            self.seg = Some(Segmented::Download {
+                                index,
+                                sub,
+                                size,
+                                data: Vec::new(),
+                                toggle: 0,
+                            });
+                            out.push(sdo_frame(self.p.node, 0x60, index, sub, [0; 4]));
+                        }
+                        Err(c) => self.sdo_abort(index, sub, c, out),
+                    }
+                }
+            }
+            2 => match self.check(index, sub, false) {
+                Ok(len) => {
+                    let data = self.od[&(index, sub)].data.clone();
+                    if len <= 4 {
+                        let mut b = [0u8; 4];
+                        b[..len].copy_from_slice(&data);
+                        out.push(sdo_frame(
+                            self.p.node,
+                            0x43 | ((4 - len as u8) << 2),
+                            index,
+                            sub,
+                            b,
+                        ));
+                    } else {
+                        out.push(sdo_frame(
+                            self.p.node,
+                            0x41,
+                            index,
+                            sub,
+                            (len as u32).to_le_bytes(),
+                        ));
+                        self.seg = Some(Segmented::Upload {
+                            index,
+                            sub,
+                            data,
+                            pos: 0,
+                            toggle: 0,
+                        });
+                    }
+                }
+                Err(c) => self.sdo_abort(index, sub, c, out),
+            },
+            3 => {
+                let t = (d[0] >> 4) & 1;
+                let Some(Segmented::Upload {
+                    index,
+                    sub,
+                    data,
+                    pos,
+                    toggle,
+                }) = &mut self.seg
+                else {
+                    return self.sdo_abort(index, sub, abort::COMMAND, out);
+                };
+                let (index, sub) = (*index, *sub);
+                if t != *toggle {
+                    return self.sdo_abort(index, sub, abort::TOGGLE, out);
+                }
+                let n = (data.len() - *pos).min(7);
+                let mut r = [0u8; 8];
+                let last = *pos + n == data.len();
+                r[0] = t << 4 | ((7 - n as u8) << 1) | u8::from(last);
+                r[1..1 + n].copy_from_slice(&data[*pos..*pos + n]);
+                *pos += n;
+                *toggle ^= 1;
+                if last {
+                    self.seg = None;
+                }
+                out.push(CanFrame::new(COB_SDO_TX + u16::from(self.p.node), &r).expect("8"));
+            }
+            0 => {
+                let t = (d[0] >> 4) & 1;
+                let Some(Segmented::Download {
+                    index,
+                    sub,
+                    size,
+                    data,
+                    toggle,
+                }) = &mut self.seg
+                else {
+                    return self.sdo_abort(index, sub, abort::COMMAND, out);
+                };
+                let (index, sub, size) = (*index, *sub, *size);
+                if t != *toggle {
+                    return self.sdo_abort(index, sub, abort::TOGGLE, out);
+                }
+                let n = 7 - usize::from((d[0] >> 1) & 7);
+                data.extend_from_slice(&d[1..1 + n]);
+                *toggle ^= 1;
+                if d[0] & 1 != 0 {
+                    let data = std::mem::take(data);
+                    self.seg = None;
+                    if data.len() != size {
+                        return self.sdo_abort(index, sub, abort::LENGTH, out);
+                    }
+                    if let Err(c) = self.write(index, sub, &data) {
+                        return self.sdo_abort(index, sub, c, out);
+                    }
+                }
+                let mut r = [0u8; 8];
+                r[0] = 0x20 | t << 4;
+                out.push(CanFrame::new(COB_SDO_TX + u16::from(self.p.node), &r).expect("8"));
+            }
+            4 => self.seg = None, // the client aborted
+            _ => self.sdo_abort(index, sub, abort::COMMAND, out),
+        }
+    }
+
+    /// Lets `dt` seconds of simulated time pass: motor, drive loops, heartbeat producer and
+    /// consumer, following-error supervision.
+    pub fn advance(&mut self, dt: f64, out: &mut Vec<CanFrame>) {
+        let end = self.t + dt;
+        // Heartbeat consumer: host silent for longer than its time is a fault with quick stop.
+        let consumer = self.get(obj::HEARTBEAT_CONSUMER, 1);
+        let limit = f64::from(consumer & 0xFFFF) * 1e-3;
+        if let Some(last) = self.host_hb_last
+            && limit > 0.0
+            && end - last > limit
+            && !self.heartbeat_lost
+        {
+            self.heartbeat_lost = true;
+            self.fault(0x8130, out);
+        }
+        let steps = ((dt / 1e-4).ceil() as usize).max(1);
+        let h = dt / steps as f64;
+        let imax = f64::from(self.get(obj::MOTOR_DATA, 2) as u16) * 1e-3;
+        let qc_per_rad = 4.0 * f64::from(self.p.encoder_lines) / std::f64::consts::TAU;
+        for _ in 0..steps {
+            let enabled = self.state == State::OperationEnabled;
+            let i = match self.state {
+                State::OperationEnabled => match self.get(obj::MODES_DISPLAY, 0) as u8 as i8 {
+                    mode::CURRENT => {
+                        f64::from(self.get(obj::CURRENT_SETTING, 0) as u16 as i16) * 1e-3
+                    }
+                    mode::POSITION => {
+                        let target =
+                            f64::from(self.get(obj::POSITION_SETTING, 0) as i32) / qc_per_rad;
+                        let wn = std::f64::consts::TAU * self.p.position_bandwidth_hz;
+                        let j = self.p.inertia;
+                        let tau = j * wn * wn * (target - self.theta)
+                            - 2.0 * self.p.position_zeta * wn * j * self.omega;
+                        tau / self.p.kt
+                    }
+                    mode::VELOCITY => {
+                        let rpm = f64::from(self.get(obj::VELOCITY_SETTING, 0) as i32);
+                        let w = rpm * std::f64::consts::TAU / 60.0;
+                        self.p.inertia * 200.0 * (w - self.omega) / self.p.kt
+                    }
+                    _ => 0.0,
+                },
+                // Quick stop and fault reaction: brake at the current limit, then power off.
+                State::QuickStopActive | State::FaultReactionActive => {
+                    if self.omega.abs() < 1.0 {
+                        self.state = if self.state == State::QuickStopActive {
+                            State::SwitchOnDisabled
+                        } else {
+                            State::Fault
+                        };
+                        0.0
+                    } else {
+                        // At most the current that stops the shaft within this step.
+                        (-self.p.inertia * self.omega / h / self.p.kt).clamp(-imax, imax)
+                    }
+                }
+                _ => 0.0,
+            };
+            self.current = if enabled || i != 0.0 {
+                i.clamp(-imax, imax)
+            } else {
+                0.0
+            };
+            let tau = self.p.kt * self.current - self.p.damping * self.omega;
+            self.omega += tau / self.p.inertia * h;
+            self.theta += self.omega * h;
+            if enabled && self.get(obj::MODES_DISPLAY, 0) as u8 as i8 == mode::POSITION {
+                let err = (self.get(obj::POSITION_SETTING, 0) as i32 - self.qc()).unsigned_abs();
+                if err > self.get(obj::MAX_FOLLOWING_ERROR, 0) {
+                    self.fault(0x8611, out);
+                }
+            }
+        }
+        self.t = end;
+        self.update_statusword();
+        // Heartbeat producer.
+        let hb = f64::from(self.get(obj::HEARTBEAT_PRODUCER, 0)) * 1e-3;
+        if hb > 0.0 && self.t + 1e-9 >= self.hb_due {
+            out.push(heartbeat_frame(self.p.node, self.nmt));
+            self.hb_due = self.t + hb;
+        }
+    }
+}
+
+fn sdo_frame(node: u8, cs: u8, index: u16, sub: u8, data: [u8; 4]) -> CanFrame {
+    let i = index.to_le_bytes();
+    CanFrame::new(
+        COB_SDO_TX + u16::from(node),
+        &[cs, i[0], i[1], sub, data[0], data[1], data[2], data[3]],
+    )
+    .expect("8 bytes")
+}
+
+/// Simulated nodes on an in-memory bus, shared between the host's [`SimBus`] and the test.
+#[derive(Debug)]
+pub struct SimNet {
+    nodes: Vec<(SimNode, MemBus)>,
+    out: Vec<CanFrame>,
+}
+
+impl SimNet {
+    /// Runs every node on what it has received, until the bus is quiet.
+    pub fn pump(&mut self) {
+        for _ in 0..64 {
+            let mut any = false;
+            for (node, ep) in &mut self.nodes {
+                while let Ok(Some(f)) = ep.recv() {
+                    any = true;
+                    node.on_frame(&f, &mut self.out);
+                }
+                for f in self.out.drain(..) {
+                    let _ = ep.send(&f);
+                }
+            }
+            if !any {
+                break;
+            }
+        }
+    }
+
+    /// Lets `dt` of simulated time pass at every node without SYNC (e.g. a host that stopped).
+    pub fn advance(&mut self, dt: f64) {
+        for (node, ep) in &mut self.nodes {
+            node.advance(dt, &mut self.out);
+            for f in self.out.drain(..) {
+                let _ = ep.send(&f);
+            }
+        }
+    }
+
+    /// The node with id `id`.
+    pub fn node(&mut self, id: u8) -> Option<&mut SimNode> {
+        self.nodes
+            .iter_mut()
+            .map(|(n, _)| n)
+            .find(|n| n.node() == id)
+    }
+
+    /// Faults node `id` with `code` (EMCY sent).
+    pub fn inject_fault(&mut self, id: u8, code: u16) {
+        for (node, ep) in &mut self.nodes {
+            if node.node() == id {
+                node.inject_fault(code, &mut self.out);
+                for f in self.out.drain(..) {
+                    let _ = ep.send(&f);
+                }
+            }
+        }
+    }
+}
+
+/// The host's endpoint of an in-memory bus with simulated EPOS2 nodes on it; the nodes run each
+/// time the host sends or polls, so responses are immediate and tests are deterministic.
+#[derive(Debug)]
+pub struct SimBus {
+    host: MemBus,
+    net: Arc<Mutex<SimNet>>,
+}
+
+impl SimBus {
+    /// A bus with one simulated node per entry of `params`, powered on (boot-up sent).
+    pub fn new(params: &[SimParams]) -> SimBus {
+        let host = MemBus::new();
+        let mut out = Vec::new();
+        let mut nodes = Vec::new();
+        for p in params {
+            let mut ep = host.endpoint();
+            let n = SimNode::new(*p, &mut out);
+            for f in out.drain(..) {
+                let _ = ep.send(&f);
+            }
+            nodes.push((n, ep));
+        }
+        SimBus {
+            host,
+            net: Arc::new(Mutex::new(SimNet { nodes, out })),
+        }
+    }
+
+    /// The simulated nodes (for tests: inspect, advance time, inject faults).
+    pub fn net(&self) -> Arc<Mutex<SimNet>> {
+        self.net.clone()
+    }
+
+    /// Another endpoint on the same bus (a sniffer, or a source of stray frames).
+    pub fn endpoint(&self) -> MemBus {
+        self.host.endpoint()
+    }
+
+    /// The underlying in-memory bus (to put it bus-off).
+    pub fn mem(&self) -> &MemBus {
+        &self.host
+    }
+}
+
+impl CanBus for SimBus {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        self.host.send(frame)?;
+        self.net.lock().unwrap_or_else(|e| e.into_inner()).pump();
+        Ok(())
+    }
+
+    fn recv(&mut self) -> Result<Option<CanFrame>, BusError> {
+        match self.host.recv()? {
+            Some(f) => Ok(Some(f)),
+            None => {
+                self.net.lock().unwrap_or_else(|e| e.into_inner()).pump();
+                self.host.recv()
+            }
+        }
+    }
+}
