@@ -2,4 +2,6 @@
 
 pub use haptix_sim::needle_trial as needle;
 pub mod plot;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod stats;

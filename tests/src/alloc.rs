@@ -1,9 +1,10 @@
 //! A global allocator that counts the allocations of the thread that arms it, for the tests that
 //! prove the servo path allocates nothing. Each test binary installs it:
 //!
-//! ```ignore
+//! ```
 //! #[global_allocator]
 //! static GLOBAL: haptix_tests::alloc::Counting = haptix_tests::alloc::Counting;
+//! # fn main() {}
 //! ```
 
 use std::alloc::{GlobalAlloc, Layout, System};

@@ -10,6 +10,7 @@
 //! cargo run --release -p haptix-examples --bin needle-insertion
 //! cargo run --release -p haptix-examples --bin needle-insertion -- --experiment 1 --json exp1.json
 //! cargo run --release -p haptix-examples --bin needle-insertion -- --bypass-passivity
+//! cargo run --release -p haptix-examples --features render --bin needle-insertion -- --render frames/
 //! ```
 
 use std::path::PathBuf;
@@ -73,6 +74,10 @@ struct Args {
     /// one representative run per condition (positions and forces against time).
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Write one representative frame as a PNG into this folder: the first subject's combined (KC)
+    /// run where the fingertip force peaks (needs the `render` feature).
+    #[arg(long)]
+    render: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -148,6 +153,12 @@ fn run() -> haptix::Result<()> {
     if args.subjects < 2 || args.trials < 1 {
         return Err(haptix::Error::invalid(
             "need at least 2 subjects and 1 trial",
+        ));
+    }
+    if args.render.is_some() && !cfg!(feature = "render") {
+        return Err(haptix::Error::config(
+            "--render needs the `render` feature: cargo run --release -p haptix-examples \
+             --features render --bin needle-insertion -- --render DIR",
         ));
     }
     let (exp, delay) = match args.experiment {
@@ -293,6 +304,16 @@ fn run() -> haptix::Result<()> {
     print_report(&report);
     if let Some(dir) = &args.plot {
         plot(dir, &report, &subjects, delay, layer)?;
+    }
+    #[cfg(feature = "render")]
+    if let Some(dir) = &args.render {
+        let mut spec = TrialSpec::new(Feedback::KC, delay, subjects[0]);
+        spec.layer = layer;
+        spec.trace_every = 1;
+        let run = run_trial(&spec)?;
+        let name = format!("exp{exp}_KC_peak_cutaneous");
+        let path = haptix_examples::render::needle_peak_cutaneous_frame(&run.trace, dir, &name)?;
+        println!("wrote {}", path.display());
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report)

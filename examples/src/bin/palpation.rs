@@ -5,6 +5,7 @@
 //! ```sh
 //! cargo run --release -p haptix-examples --bin palpation
 //! cargo run --release -p haptix-examples --bin palpation -- --delay 0.1 --json out.json --plot plots/
+//! cargo run --release -p haptix-examples --features render --bin palpation -- --render frames/
 //! ```
 //!
 //! Setup: a 200 Hz loop on both sides; the master is a simulated handle (3 N maximum force, the
@@ -73,6 +74,10 @@ struct Args {
     /// Write plots (PNG and SVG) into this folder.
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Write one representative frame per method as a PNG into this folder: trial 1 at the
+    /// slave's deepest point in the foam (needs the `render` feature).
+    #[arg(long)]
+    render: Option<PathBuf>,
     /// Seed of the operator's jitter and of the sensor noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -484,6 +489,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if !(args.delay.is_finite() && args.delay >= 0.0) {
         return Err("--delay must be finite and >= 0 s".into());
     }
+    if args.render.is_some() && !cfg!(feature = "render") {
+        return Err(
+            "--render needs the `render` feature: cargo run --release -p haptix-examples \
+                    --features render --bin palpation -- --render DIR"
+                .into(),
+        );
+    }
     let depth = -SURFACE + FoamParams::default().relaxed_depth(INSERTION_FORCE);
     let trials = trials(args.seed, args.duration, depth);
     let total: u64 = trials
@@ -574,6 +586,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             plots::all(dir, i + 1, &runs)?;
         }
         println!("wrote plots to {}", dir.display());
+    }
+    #[cfg(feature = "render")]
+    if let Some(dir) = &args.render {
+        for (method, _, run, _, _) in kept.iter().filter(|k| k.1 == 0) {
+            let name = format!("trial1_{}_deepest", method.name().replace(' ', "-"));
+            let path = haptix_examples::render::palpation_deepest_frame(
+                &run.master,
+                &run.slave,
+                SURFACE,
+                dir,
+                &name,
+            )?;
+            println!("wrote {}", path.display());
+        }
     }
     Ok(())
 }
