@@ -9,8 +9,9 @@
 //! newer releases only: optional here). No vendor code is used.
 
 use std::ffi::{CStr, c_char, c_double, c_int, c_uchar, c_uint, c_ushort};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+use haptix::plugin::VendorLibrary;
 use haptix::{Error, Result};
 use libloading::Library;
 
@@ -117,41 +118,20 @@ impl std::fmt::Debug for Dhd {
     }
 }
 
-/// Where to look for the library: the config's `library`, else `HAPTIX_DHD_LIB`, else the default names.
-fn candidates(explicit: Option<&Path>) -> (Vec<PathBuf>, &'static str) {
-    if let Some(p) = explicit {
-        return (vec![p.to_path_buf()], "the device config's `library`");
-    }
-    match std::env::var_os(LIBRARY_VAR) {
-        Some(v) if !v.is_empty() => (vec![PathBuf::from(v)], LIBRARY_VAR),
-        _ => (
-            DEFAULT_LIBRARIES.iter().map(PathBuf::from).collect(),
-            "the library search path (LD_LIBRARY_PATH, ld.so.conf)",
-        ),
-    }
-}
+/// Where the DHD library is looked for, and the error when it is missing.
+const LIBRARY: VendorLibrary<'static> = VendorLibrary {
+    plugin: "omega3",
+    description: "Force Dimension's DHD library",
+    env_var: LIBRARY_VAR,
+    defaults: DEFAULT_LIBRARIES,
+    install_hint: "Install the Force Dimension SDK",
+};
 
 impl Dhd {
     /// Loads the DHD library and resolves every symbol; a clear error when it is absent.
     pub(crate) fn load(explicit: Option<&Path>) -> Result<Dhd> {
-        let (paths, from) = candidates(explicit);
-        let mut tried = Vec::new();
-        for p in &paths {
-            // SAFETY: loading a shared library runs its initialisers; the file is the DHD library the
-            // user named (config or HAPTIX_DHD_LIB) or the system's libdhd, which we trust like any
-            // vendor driver.
-            match unsafe { Library::new(p) } {
-                Ok(lib) => return Self::resolve(lib, p.display().to_string()),
-                Err(e) => tried.push(format!("{}: {e}", p.display())),
-            }
-        }
-        Err(Error::NotFound(format!(
-            "omega3: Force Dimension's DHD library ({}) could not be loaded from {from}: {}. \
-             Install the Force Dimension SDK and put its lib folder on LD_LIBRARY_PATH, or set \
-             {LIBRARY_VAR}=/path/to/libdhd.so (or `library = \"/path/to/libdhd.so\"` in the device config)",
-            DEFAULT_LIBRARIES[0],
-            tried.join("; ")
-        )))
+        let (lib, path) = LIBRARY.load(explicit)?;
+        Self::resolve(lib, path.display().to_string())
     }
 
     fn resolve(lib: Library, path: String) -> Result<Dhd> {

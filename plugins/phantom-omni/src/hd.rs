@@ -8,8 +8,9 @@
 //! (version 3.00.66). No vendor code is used.
 
 use std::ffi::{CStr, c_char, c_double, c_int, c_uint, c_ulong, c_ushort, c_void};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+use haptix::plugin::VendorLibrary;
 use haptix::{Error, Result};
 use libloading::Library;
 
@@ -134,40 +135,20 @@ impl std::fmt::Debug for HdLibrary {
     }
 }
 
-fn candidates(explicit: Option<&Path>) -> (Vec<PathBuf>, &'static str) {
-    if let Some(p) = explicit {
-        return (vec![p.to_path_buf()], "the device config's `library`");
-    }
-    match std::env::var_os(LIBRARY_VAR) {
-        Some(v) if !v.is_empty() => (vec![PathBuf::from(v)], LIBRARY_VAR),
-        _ => (
-            DEFAULT_LIBRARIES.iter().map(PathBuf::from).collect(),
-            "the library search path (LD_LIBRARY_PATH, ld.so.conf)",
-        ),
-    }
-}
+/// Where the HD library is looked for, and the error when it is missing.
+const LIBRARY: VendorLibrary<'static> = VendorLibrary {
+    plugin: "phantom-omni",
+    description: "OpenHaptics' HD library",
+    env_var: LIBRARY_VAR,
+    defaults: DEFAULT_LIBRARIES,
+    install_hint: "Install OpenHaptics (and the Phantom Device Drivers)",
+};
 
 impl HdLibrary {
     /// Loads the HD library and resolves every symbol; a clear error when it is absent.
     pub(crate) fn load(explicit: Option<&Path>) -> Result<HdLibrary> {
-        let (paths, from) = candidates(explicit);
-        let mut tried = Vec::new();
-        for p in &paths {
-            // SAFETY: loading a shared library runs its initialisers; the file is the HD library the
-            // user named (config or HAPTIX_HD_LIB) or the system's libHD, trusted like any driver.
-            match unsafe { Library::new(p) } {
-                Ok(lib) => return Self::resolve(lib, p.display().to_string()),
-                Err(e) => tried.push(format!("{}: {e}", p.display())),
-            }
-        }
-        Err(Error::NotFound(format!(
-            "phantom-omni: OpenHaptics' HD library ({}) could not be loaded from {from}: {}. \
-             Install OpenHaptics (and the Phantom Device Drivers) and put its lib folder on \
-             LD_LIBRARY_PATH, or set {LIBRARY_VAR}=/path/to/libHD.so (or `library = \"/path/to/libHD.so\"` \
-             in the device config)",
-            DEFAULT_LIBRARIES[0],
-            tried.join("; ")
-        )))
+        let (lib, path) = LIBRARY.load(explicit)?;
+        Self::resolve(lib, path.display().to_string())
     }
 
     fn resolve(lib: Library, path: String) -> Result<HdLibrary> {

@@ -13,10 +13,12 @@ pub mod export;
 mod host_device;
 mod loader;
 mod registry;
+mod vendor;
 
 pub use host_device::PluginDevice;
 pub use loader::LoadedPlugin;
 pub use registry::{PLUGIN_PATH_VAR, PluginEntry, PluginSource, Refusal, Registry};
+pub use vendor::VendorLibrary;
 
 /// One device a plugin can open.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
