@@ -98,8 +98,28 @@ fn a_stalled_tick_trips_the_watchdog_and_the_next_tick_reads_zero_force() {
         "tick after the stall at t = {}",
         seen[301].1
     );
-    // Then the force comes back, rate-limited (500 N/s: 2 ms to 1 N).
-    assert!(seen.iter().skip(310).all(|s| s.2 > 0.99), "recovers");
+    // Then the force comes back, rate-limited (500 N/s: 2 ms to 1 N). This VM's own scheduling
+    // stalls may trip the watchdog again later: a dip is allowed only within five ticks after a
+    // skipped deadline (scheduled times more than 1.5 periods apart).
+    let after_stall =
+        |i: usize| (i.saturating_sub(5)..i).any(|j| seen[j + 1].1 - seen[j].1 > 1.5e-3);
+    let mut recovered = 0;
+    for (i, s) in seen.iter().enumerate().skip(310) {
+        if s.2 > 0.99 {
+            recovered += 1;
+        } else {
+            assert!(
+                after_stall(i),
+                "tick {i} at t = {}: force {} with no stall before it",
+                s.1,
+                s.2
+            );
+        }
+    }
+    assert!(
+        recovered > 200,
+        "recovers: {recovered} ticks at full force after the stall"
+    );
 }
 
 #[test]
