@@ -116,9 +116,10 @@ fn a_stalled_tick_trips_the_watchdog_and_the_next_tick_reads_zero_force() {
             );
         }
     }
+    let after = seen.len().saturating_sub(310);
     assert!(
-        recovered > 200,
-        "recovers: {recovered} ticks at full force after the stall"
+        after > 100 && recovered * 2 > after,
+        "recovers: {recovered} of {after} ticks at full force after the stall"
     );
 }
 
