@@ -631,3 +631,34 @@ fn a_whole_teleop_run_with_an_omega3_master_and_the_sim_slave() {
         "a force every tick"
     );
 }
+
+#[test]
+fn the_file_call_log_has_every_call_of_a_child_process_in_order() {
+    // HAPTIX_STANDIN_DHD_LOG_FILE: one line per DHD call, the in-memory log's text, appended as
+    // the calls happen (a child process, so that the variable is set for it alone).
+    let dhd = Dhd::new();
+    let dir = tempfile::tempdir().unwrap();
+    let log_path = dir.path().join("dhd.log");
+    let out = std::process::Command::new(haptix_tests::example_binary("devices"))
+        .arg("--json")
+        .env("HAPTIX_PLUGIN_PATH", haptix_tests::artifact_dir())
+        .env("HAPTIX_DHD_LIB", &dhd.path)
+        .env("HAPTIX_STANDIN_DHD_LOG_FILE", &log_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&log_path).unwrap();
+    assert!(text.ends_with('\n'), "every line is whole: {text:?}");
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.first(), Some(&"dhdGetDeviceCount()"), "{lines:?}");
+    // The devices example opened the one device to read its limits, and closed it again.
+    let opens = lines.iter().filter(|l| l.starts_with("dhdOpen")).count();
+    let closes = lines.iter().filter(|l| l.starts_with("dhdClose")).count();
+    assert!(opens >= 1, "{lines:?}");
+    assert_eq!(opens, closes, "{lines:?}");
+    assert_eq!(lines.last(), Some(&"dhdClose(0)"), "{lines:?}");
+}

@@ -26,9 +26,15 @@
 //!
 //! The `standin_dhd_*` functions are the test's control panel: device count, system type, hand model,
 //! injected faults, the applied force, and the log of every DHD call in order.
+//!
+//! When `HAPTIX_STANDIN_DHD_LOG_FILE` names a file (read at the first call and at each
+//! `standin_dhd_reset`), every DHD call is also appended to it as one line, the same text as the
+//! in-memory log. The file is opened with `O_APPEND` and each line is one unbuffered `write(2)`, so
+//! the log is complete up to the last call even when the process is killed by a signal.
 
 use std::ffi::{CStr, c_char, c_double, c_int, c_uchar, c_uint, c_ushort};
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -202,6 +208,7 @@ struct State {
     t: f64,
     epoch: Instant,
     log: Vec<String>,
+    log_file: Option<std::fs::File>,
 }
 
 impl State {
@@ -218,6 +225,7 @@ impl State {
             t: 0.0,
             epoch: Instant::now(),
             log: Vec::new(),
+            log_file: open_log_file(),
         }
     }
 
@@ -264,8 +272,27 @@ impl State {
     fn log(&mut self, entry: std::fmt::Arguments<'_>) {
         let mut s = String::new();
         let _ = s.write_fmt(entry);
+        if let Some(f) = &self.log_file {
+            // One write(2) of the whole line on an unbuffered O_APPEND file: nothing waits in a
+            // buffer for an exit that a signal never lets happen.
+            let line = format!("{s}\n");
+            let _ = (&*f).write_all(line.as_bytes());
+        }
         self.log.push(s);
     }
+}
+
+/// The variable that names the file call log.
+const LOG_FILE_VAR: &str = "HAPTIX_STANDIN_DHD_LOG_FILE";
+
+/// Opens the file call log for appending (created if absent), when the variable names one.
+fn open_log_file() -> Option<std::fs::File> {
+    let path = std::env::var_os(LOG_FILE_VAR).filter(|p| !p.is_empty())?;
+    std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+        .ok()
 }
 
 /// A device id as a signed number (`char` is unsigned on some targets; -1 is the current device).
