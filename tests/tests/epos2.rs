@@ -153,3 +153,48 @@ fn the_epos2_plugin_file_in_current_mode_renders_forces_and_zeroes_them_on_stop(
         ErrorKind::NotStarted
     );
 }
+
+#[test]
+fn the_epos2_plugin_file_enables_torque_only_after_the_drive_guards_the_host() {
+    let p = plugin();
+    // No consumer heartbeat, or one not longer than the host's period: refused before any frame.
+    for bad in ["consumer_ms = 0", "heartbeat_ms = 20\nconsumer_ms = 20"] {
+        let e = p
+            .open("slave", &format!("bus = \"sim\"\n{bad}"))
+            .unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Config, "{e}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("start.pcap");
+    let config = format!("bus = \"sim\"\ntrace = \"{}\"", trace.display());
+    let mut dev = p.open("slave", &config).unwrap();
+    dev.start(1000.0).unwrap();
+    dev.stop().unwrap();
+    let frames = read_pcap(&std::fs::read(&trace).unwrap());
+    let at = |id: u32, data: &[u8]| {
+        frames
+            .iter()
+            .position(|f| f.0 == id && f.2[..data.len()] == *data)
+            .unwrap_or_else(|| panic!("no frame {id:#x} {data:02x?}"))
+    };
+    // 0x1016:1 = node 127 << 16 | 50 ms, by an expedited SDO download to node 1.
+    let armed = at(0x601, &[0x23, 0x16, 0x10, 0x01, 50, 0, 127, 0]);
+    let heartbeat = armed + frames[armed..].iter().position(|f| f.0 == 0x77F).unwrap();
+    let enable = at(0x601, &[0x2B, 0x40, 0x60, 0x00, 0x0F, 0x00]);
+    let nmt_start = at(0x000, &[0x01, 0x01]);
+    assert!(
+        armed < heartbeat && heartbeat < enable && enable < nmt_start,
+        "consumer {armed}, heartbeat {heartbeat}, enable {enable}, NMT start {nmt_start}"
+    );
+    // Stop: disable voltage (0x6040 = 0) before the consumer is cleared (0x1016:1 = 0).
+    let last = |id: u32, data: &[u8]| {
+        frames
+            .iter()
+            .rposition(|f| f.0 == id && f.2[..data.len()] == *data)
+            .unwrap()
+    };
+    assert!(
+        last(0x601, &[0x2B, 0x40, 0x60, 0x00, 0x00, 0x00])
+            < last(0x601, &[0x23, 0x16, 0x10, 0x01, 0, 0, 0, 0])
+    );
+}

@@ -101,12 +101,17 @@ pub mod abort {
     pub const WRITE_ONLY: u32 = 0x0601_0001;
     /// Attempt to write a read-only object.
     pub const READ_ONLY: u32 = 0x0601_0002;
+    /// Sub-index cannot be written, sub-index 0 must be 0 for write access (maxon's code for a
+    /// PDO mapping entry written while the mapping is active).
+    pub const SUB0_NOT_ZERO: u32 = 0x0601_0003;
     /// Object does not exist in the object dictionary.
     pub const NO_OBJECT: u32 = 0x0602_0000;
     /// Object cannot be mapped to the PDO.
     pub const NOT_MAPPABLE: u32 = 0x0604_0041;
     /// The number and length of the objects to be mapped would exceed the PDO length.
     pub const PDO_LENGTH: u32 = 0x0604_0042;
+    /// General parameter incompatibility (e.g. two consumer heartbeat entries for one node).
+    pub const INCOMPATIBLE: u32 = 0x0604_0043;
     /// Data type does not match, length of service parameter does not match.
     pub const LENGTH: u32 = 0x0607_0010;
     /// Sub-index does not exist.
@@ -131,10 +136,13 @@ pub fn abort_meaning(code: u32) -> &'static str {
         0x0601_0000 => "unsupported access to an object",
         abort::WRITE_ONLY => "attempt to read a write-only object",
         abort::READ_ONLY => "attempt to write a read-only object",
+        abort::SUB0_NOT_ZERO => {
+            "sub-index cannot be written, sub-index 0 must be 0 for write access"
+        }
         abort::NO_OBJECT => "object does not exist in the object dictionary",
         abort::NOT_MAPPABLE => "object cannot be mapped to the PDO",
         abort::PDO_LENGTH => "the objects to be mapped would exceed the PDO length",
-        0x0604_0043 => "general parameter incompatibility",
+        abort::INCOMPATIBLE => "general parameter incompatibility",
         0x0606_0000 => "access failed due to a hardware error",
         abort::LENGTH => "data type does not match, length of service parameter does not match",
         0x0607_0012 => "data type does not match, length of service parameter too high",
@@ -554,18 +562,23 @@ impl Emcy {
 
     /// What the code means (CiA 301 / CiA 402 and the EPOS2 firmware's codes used here).
     pub fn meaning(&self) -> &'static str {
-        match self.code {
-            0x0000 => "error reset or no error",
-            0x1000 => "generic error",
-            0x2310 => "over current",
-            0x3210 => "over voltage",
-            0x4210 => "over temperature",
-            0x8110 => "CAN overrun (objects lost)",
-            0x8120 => "CAN in error passive mode",
-            0x8130 => "life guard or heartbeat error",
-            0x8140 => "recovered from bus off",
-            0x8611 => "following error",
-            _ => "device-specific error",
-        }
+        emcy_meaning(self.code)
+    }
+}
+
+/// What an EMCY error code means (CiA 301 / CiA 402 and the EPOS2 firmware's codes used here).
+pub fn emcy_meaning(code: u16) -> &'static str {
+    match code {
+        0x0000 => "error reset or no error",
+        0x1000 => "generic error",
+        0x2310 => "over current",
+        0x3210 => "over voltage",
+        0x4210 => "over temperature",
+        0x8110 => "CAN overrun (objects lost)",
+        0x8120 => "CAN in error passive mode",
+        0x8130 => "life guard or heartbeat error",
+        0x8140 => "recovered from bus off",
+        0x8611 => "following error",
+        _ => "device-specific error",
     }
 }

@@ -7,6 +7,8 @@ pub mod obj {
     pub const DEVICE_TYPE: u16 = 0x1000;
     /// Error register (u8).
     pub const ERROR_REGISTER: u16 = 0x1001;
+    /// Pre-defined error field (CiA 301 1003h): sub 0 the count, sub 1 the newest error.
+    pub const ERROR_HISTORY: u16 = 0x1003;
     /// Communication cycle period (u32, us): the SYNC period.
     pub const CYCLE_PERIOD: u16 = 0x1006;
     /// Consumer heartbeat time (array of u32: node id << 16 | ms).

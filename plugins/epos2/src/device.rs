@@ -1,8 +1,16 @@
 //! [`Epos2Slave`]: a haptix [`Slave`] built from one EPOS2 axis per joint, over any [`CanBus`].
 //! Bring-up and shutdown use SDO; the servo loop uses one RPDO1 per axis, one SYNC and one TPDO1
 //! per axis per tick (plus the host heartbeat every `heartbeat_ms`), never SDO.
+//!
+//! Every multi-step sequence (`open`, `start`, `stop`) checks each step as it is made and stops at
+//! the first failure, which is reported with its own error (the SDO abort code and its meaning,
+//! or the timeout, with node, object and sub-index); the drives are then put back with their
+//! power stage off (controlword disable voltage, confirmed by the statusword) and NMT
+//! pre-operational. Operation is enabled only after every drive's consumer heartbeat (0x1016:1)
+//! watches the host and has received a host heartbeat, so that from the first moment of torque a
+//! host that dies stops the drives by their own timer (CiA 301, object 1016h).
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
 use haptix::units::Aabb;
@@ -11,7 +19,7 @@ use haptix::{Device, DeviceInfo, Error, Result, Roles, Slave, SlaveCommand, Slav
 use crate::bus::{BusError, CanBus, CanFrame};
 use crate::canopen::{
     COB_EMCY, COB_HEARTBEAT, COB_RPDO1, COB_TPDO1, Emcy, MapEntry, NmtState, PdoConfig, SdoClient,
-    configure_pdo, heartbeat_frame, nmt, nmt_frame, sync_frame,
+    configure_pdo, emcy_meaning, heartbeat_frame, nmt, nmt_frame, sync_frame,
 };
 use crate::cia402::{AxisUnits, State, cw, mode, obj};
 use crate::pcap::Traced;
@@ -194,12 +202,33 @@ pub struct Epos2Slave<B: CanBus> {
     last_emcy: Option<Emcy>,
     identity: Vec<(u32, u32)>,
     last: SlaveCommand,
+    /// Axes whose device type was checked (only those are written to when undoing `open`).
+    verified: usize,
+    /// Nothing to undo on drop (a failed `open` already put the drives back).
+    closed: bool,
+    /// Some drive may consume the host heartbeat: keep it coming during SDO sequences.
+    guarding: bool,
+    last_hb: Option<Instant>,
+    /// Within `start`: an EMCY is kept, not latched (the sequence checks the statusword).
+    starting: bool,
 }
 
 fn dev_err(message: impl Into<String>) -> Error {
     Error::Device {
         device: "epos2".into(),
         message: message.into(),
+    }
+}
+
+/// `e` with `tail` appended to its message, of the same kind.
+fn with_tail(e: Error, tail: &str) -> Error {
+    match e {
+        Error::Timeout(m) => Error::Timeout(format!("{m}; {tail}")),
+        Error::Device { device, message } => Error::Device {
+            device,
+            message: format!("{message}; {tail}"),
+        },
+        other => dev_err(format!("{other}; {tail}")),
     }
 }
 
@@ -210,6 +239,15 @@ impl<B: CanBus> Epos2Slave<B> {
     pub fn open(bus: B, id: &str, cfg: SlaveConfig) -> Result<Self> {
         if cfg.axes.is_empty() || cfg.axes.len() > 3 {
             return Err(Error::config("epos2: 1 to 3 axes"));
+        }
+        // Torque is never enabled unguarded: each drive must stop itself when the host falls
+        // silent, and the consumer time must outlast the host's heartbeat period (CiA 301 1016h).
+        if cfg.heartbeat_ms == 0 || cfg.consumer_ms <= cfg.heartbeat_ms {
+            return Err(Error::config(format!(
+                "epos2: the drives must guard the host: heartbeat_ms > 0 and consumer_ms > \
+                 heartbeat_ms (got {} and {})",
+                cfg.heartbeat_ms, cfg.consumer_ms
+            )));
         }
         let mut ws = Aabb {
             min: Vec3::ZERO,
@@ -295,10 +333,19 @@ impl<B: CanBus> Epos2Slave<B> {
             last_emcy: None,
             identity: Vec::new(),
             last: SlaveCommand::Hold,
+            verified: 0,
+            closed: true,
+            guarding: false,
+            last_hb: None,
+            starting: false,
         };
         for k in 0..s.axes.len() {
-            s.configure_axis(k)?;
+            if let Err(e) = s.configure_axis(k) {
+                let undo = s.power_off(0..s.verified, false);
+                return Err(s.sequence_failed(e, undo, false));
+            }
         }
+        s.closed = false;
         s.info.serial = s
             .identity
             .iter()
@@ -316,6 +363,7 @@ impl<B: CanBus> Epos2Slave<B> {
     }
 
     fn write(&mut self, node: u8, index: u16, sub: u8, data: &[u8]) -> Result<()> {
+        self.keepalive()?;
         let sdo = self.sdo(node);
         let mut seen = Vec::new();
         let r = sdo.download(&mut self.bus, index, sub, data, &mut |f| seen.push(f));
@@ -324,6 +372,7 @@ impl<B: CanBus> Epos2Slave<B> {
     }
 
     fn read(&mut self, node: u8, index: u16, sub: u8) -> Result<u32> {
+        self.keepalive()?;
         let sdo = self.sdo(node);
         let mut seen = Vec::new();
         let r = sdo.read_u32(&mut self.bus, index, sub, &mut |f| seen.push(f));
@@ -347,10 +396,12 @@ impl<B: CanBus> Epos2Slave<B> {
                 "node {n}: device type {device_type:#010x} is not a CiA 402 drive"
             )));
         }
+        self.verified = k + 1;
+        // Power stage off first (CiA 402 transitions 7, 9, 10, 12), whatever a previous host left.
+        self.write(n, obj::CONTROLWORD, 0, &cw::DISABLE_VOLTAGE.to_le_bytes())?;
         let vendor = self.read(n, obj::IDENTITY, 1)?;
         let serial = self.read(n, obj::IDENTITY, 4)?;
         self.identity.push((vendor, serial));
-        self.write(n, obj::CONTROLWORD, 0, &cw::DISABLE_VOLTAGE.to_le_bytes())?;
         let ma = (a.max_current * 1e3).round().min(f64::from(u16::MAX)) as u16;
         self.write(n, obj::MOTOR_DATA, 2, &ma.to_le_bytes())?;
         let fe = a.units.si_to_qc(a.max_following_error).unsigned_abs();
@@ -360,6 +411,12 @@ impl<B: CanBus> Epos2Slave<B> {
             ControlMode::Current => mode::CURRENT,
         };
         self.write(n, obj::MODES, 0, &[m as u8])?;
+        let shown = self.read(n, obj::MODES_DISPLAY, 0)? as u8 as i8;
+        if shown != m {
+            return Err(dev_err(format!(
+                "node {n}: mode of operation {m} written, the drive shows {shown} (0x6061)"
+            )));
+        }
         self.write(
             n,
             obj::HEARTBEAT_PRODUCER,
@@ -391,6 +448,163 @@ impl<B: CanBus> Epos2Slave<B> {
 
     fn send(&mut self, f: &CanFrame) -> Result<()> {
         self.bus.send(f).map_err(|e| self.bus_error(e))
+    }
+
+    /// Sends the host heartbeat now.
+    fn heartbeat_now(&mut self) -> Result<()> {
+        self.send(&heartbeat_frame(self.cfg.host_node, NmtState::Operational))?;
+        self.last_hb = Some(Instant::now());
+        Ok(())
+    }
+
+    /// While a drive guards the host, an SDO sequence must not starve its consumer heartbeat.
+    fn keepalive(&mut self) -> Result<()> {
+        let period = Duration::from_millis(u64::from(self.cfg.heartbeat_ms));
+        if self.guarding && self.last_hb.is_none_or(|t| t.elapsed() >= period) {
+            self.heartbeat_now()?;
+        }
+        Ok(())
+    }
+
+    /// Puts drive `k` back with no torque: disable voltage, confirmed by the statusword; then,
+    /// only once the power stage is off, its consumer heartbeat is cleared if `clear_consumer`.
+    fn make_safe(&mut self, k: usize, clear_consumer: bool) -> Result<()> {
+        let n = self.axes[k].cfg.node;
+        self.write(n, obj::CONTROLWORD, 0, &cw::DISABLE_VOLTAGE.to_le_bytes())?;
+        let sw = self.read(n, obj::STATUSWORD, 0)? as u16;
+        let s = State::from_statusword(sw);
+        if matches!(s, State::OperationEnabled | State::QuickStopActive) {
+            return Err(dev_err(format!(
+                "node {n}: still {s:?} (statusword {sw:#06x}) after disable voltage"
+            )));
+        }
+        if clear_consumer {
+            self.write(n, obj::HEARTBEAT_CONSUMER, 1, &0u32.to_le_bytes())?;
+        }
+        Ok(())
+    }
+
+    /// [`Self::make_safe`] for every axis in `axes` (all are tried), then NMT pre-operational
+    /// (no PDO is acted on); the first error, if any.
+    fn power_off(&mut self, axes: std::ops::Range<usize>, clear_consumer: bool) -> Result<()> {
+        let mut first = None;
+        for k in axes {
+            let r = self.make_safe(k, clear_consumer);
+            let _ = self.send(&nmt_frame(nmt::PRE_OPERATIONAL, self.axes[k].cfg.node));
+            if let Err(e) = r {
+                first.get_or_insert(e);
+            }
+        }
+        match first {
+            None => Ok(()),
+            Some(e) if clear_consumer => Err(with_tail(
+                e,
+                &format!(
+                    "its consumer heartbeat stays armed: the drive quick-stops by itself {} ms \
+                     after the last host heartbeat",
+                    self.cfg.consumer_ms
+                ),
+            )),
+            Some(e) => Err(e),
+        }
+    }
+
+    /// The error of a failed sequence: its own, then what putting the drives back did.
+    fn sequence_failed(&self, e: Error, undo: Result<()>, started: bool) -> Error {
+        let tail = match undo {
+            Ok(()) => "every drive was put back with its power stage off (disable voltage) and \
+                       NMT pre-operational"
+                .to_owned(),
+            Err(u) if started => format!("putting the drives back failed as well ({u})"),
+            Err(u) => format!(
+                "putting the drives back failed as well ({u}); none was enabled by this host"
+            ),
+        };
+        with_tail(e, &tail)
+    }
+
+    /// Why a drive refuses to leave fault: its newest error (0x1003:1), when it can be read.
+    fn fault_error(&mut self, n: u8, sw: u16) -> Error {
+        match self.read(n, obj::ERROR_HISTORY, 1) {
+            Ok(v) => {
+                let c = v as u16;
+                dev_err(format!(
+                    "node {n}: in fault {c:#06x} ({}) that a fault reset does not clear \
+                     (statusword {sw:#06x})",
+                    emcy_meaning(c)
+                ))
+            }
+            Err(_) => dev_err(format!(
+                "node {n}: in a fault that a fault reset does not clear (statusword {sw:#06x})"
+            )),
+        }
+    }
+
+    /// `start` without the undo: set-points, guard, enable, NMT start, each step checked.
+    fn start_sequence(&mut self) -> Result<()> {
+        let period_us = (self.dt * 1e6).round() as u32;
+        // 1. Cycle and set-points (current 0, position = present position): no jump, no torque.
+        for k in 0..self.axes.len() {
+            let n = self.axes[k].cfg.node;
+            self.write(n, obj::CYCLE_PERIOD, 0, &period_us.to_le_bytes())?;
+            self.write(n, obj::CURRENT_SETTING, 0, &0i16.to_le_bytes())?;
+            let qc = self.read(n, obj::POSITION_ACTUAL, 0)? as i32;
+            self.write(n, obj::POSITION_SETTING, 0, &qc.to_le_bytes())?;
+            let a = &mut self.axes[k];
+            a.setpoint_qc = qc;
+            a.position = a.cfg.units.qc_to_si(qc);
+            a.setpoint = a.position;
+            a.hold = a.position;
+            a.velocity = 0.0;
+            a.command_ma = 0;
+            a.statusword = 0;
+            a.fresh = false;
+            a.last_heartbeat = self.t;
+        }
+        // 2. The guard: every drive consumes the host heartbeat, read back, before any has torque.
+        let consumer = u32::from(self.cfg.host_node) << 16 | u32::from(self.cfg.consumer_ms);
+        for k in 0..self.axes.len() {
+            let n = self.axes[k].cfg.node;
+            self.guarding = true;
+            self.write(n, obj::HEARTBEAT_CONSUMER, 1, &consumer.to_le_bytes())?;
+            let back = self.read(n, obj::HEARTBEAT_CONSUMER, 1)?;
+            if back != consumer {
+                return Err(dev_err(format!(
+                    "node {n}: consumer heartbeat 0x1016:01 reads {back:#010x} after writing \
+                     {consumer:#010x}"
+                )));
+            }
+        }
+        // CiA 301 1016h: monitoring starts with the first heartbeat received after the write.
+        self.heartbeat_now()?;
+        // 3. CiA 402: shutdown, switch on, enable operation, each confirmed by the statusword.
+        for k in 0..self.axes.len() {
+            self.enable(k)?;
+        }
+        // Still enabled, every one (a drive may have faulted while the next was enabled).
+        for k in 0..self.axes.len() {
+            let n = self.axes[k].cfg.node;
+            let sw = self.read(n, obj::STATUSWORD, 0)? as u16;
+            let s = State::from_statusword(sw);
+            if s != State::OperationEnabled {
+                return Err(dev_err(format!(
+                    "node {n}: left operation enabled during start (statusword {sw:#06x}, {s:?})"
+                )));
+            }
+        }
+        // 4. PDOs run.
+        for k in 0..self.axes.len() {
+            let n = self.axes[k].cfg.node;
+            self.send(&nmt_frame(nmt::START, n))?;
+        }
+        Ok(())
+    }
+
+    fn faulted_error(&self) -> Error {
+        Error::Faulted {
+            device: self.info.id.clone(),
+            reason: self.fault.clone().unwrap_or_default(),
+        }
     }
 
     fn bus_error(&mut self, e: BusError) -> Error {
@@ -460,7 +674,9 @@ impl<B: CanBus> Epos2Slave<B> {
             match Emcy::decode(f) {
                 Some(e) => {
                     self.stats.emcy += 1;
-                    if e.code != 0 {
+                    if e.code != 0 && self.starting {
+                        self.last_emcy = Some(e);
+                    } else if e.code != 0 {
                         self.last_emcy = Some(e);
                         self.latch(format!(
                             "EMCY from node {}: error {:#06x} ({}), register {:#04x}; all axes stopped",
@@ -546,12 +762,23 @@ impl<B: CanBus> Epos2Slave<B> {
 
     fn enable(&mut self, k: usize) -> Result<()> {
         let n = self.axes[k].cfg.node;
+        debug_assert!(
+            self.guarding,
+            "operation enabled only under the consumer heartbeat"
+        );
         let mut last = cw::DISABLE_VOLTAGE;
-        for _ in 0..8 {
-            let s = State::from_statusword(self.read(n, obj::STATUSWORD, 0)? as u16);
+        let mut resets = 0;
+        for _ in 0..10 {
+            let sw = self.read(n, obj::STATUSWORD, 0)? as u16;
+            let s = State::from_statusword(sw);
+            // Two rising edges of bit 7 and still in fault: its cause persists (CiA 402, 15).
+            if s == State::Fault && resets >= 2 && last == cw::FAULT_RESET {
+                return Err(self.fault_error(n, sw));
+            }
             match s.next_towards_enabled(last) {
                 None => return Ok(()),
                 Some(c) => {
+                    resets += usize::from(c == cw::FAULT_RESET);
                     self.write(n, obj::CONTROLWORD, 0, &c.to_le_bytes())?;
                     last = c;
                 }
@@ -606,34 +833,23 @@ impl<B: CanBus> Device for Epos2Slave<B> {
         self.hb_every = ((f64::from(self.cfg.heartbeat_ms) * 1e-3 / self.dt).round() as u64).max(1);
         self.fault = None;
         self.status = DeviceStatus::Idle;
-        let period_us = (self.dt * 1e6).round() as u32;
-        let consumer = u32::from(self.cfg.host_node) << 16 | u32::from(self.cfg.consumer_ms);
-        for k in 0..self.axes.len() {
-            let n = self.axes[k].cfg.node;
-            self.write(n, obj::CYCLE_PERIOD, 0, &period_us.to_le_bytes())?;
-            self.write(n, obj::CURRENT_SETTING, 0, &0i16.to_le_bytes())?;
-            let qc = self.read(n, obj::POSITION_ACTUAL, 0)? as i32;
-            self.write(n, obj::POSITION_SETTING, 0, &qc.to_le_bytes())?;
-            let a = &mut self.axes[k];
-            a.setpoint_qc = qc;
-            a.position = a.cfg.units.qc_to_si(qc);
-            a.setpoint = a.position;
-            a.hold = a.position;
-            a.velocity = 0.0;
-            a.command_ma = 0;
-            a.statusword = 0;
-            a.fresh = false;
-            a.last_heartbeat = self.t;
-            // The host heartbeat goes out before the consumer is armed.
-            self.send(&heartbeat_frame(self.cfg.host_node, NmtState::Operational))?;
-            self.write(n, obj::HEARTBEAT_CONSUMER, 1, &consumer.to_le_bytes())?;
-            self.enable(k)?;
-            self.send(&nmt_frame(nmt::START, n))?;
+        self.starting = true;
+        let r = self.start_sequence();
+        self.starting = false;
+        match r {
+            Ok(()) => {
+                self.last_emcy = None;
+                self.last = SlaveCommand::Hold;
+                self.status = DeviceStatus::Running;
+                Ok(())
+            }
+            Err(e) => {
+                let undo = self.power_off(0..self.axes.len(), true);
+                // The host falls silent now: a drive still powered stops on its consumer timer.
+                self.guarding = false;
+                Err(self.sequence_failed(e, undo, true))
+            }
         }
-        self.last_emcy = None;
-        self.last = SlaveCommand::Hold;
-        self.status = DeviceStatus::Running;
-        Ok(())
     }
 
     fn stop(&mut self) -> Result<()> {
@@ -643,19 +859,11 @@ impl<B: CanBus> Device for Epos2Slave<B> {
         if self.status != DeviceStatus::Faulted {
             self.status = DeviceStatus::Idle;
         }
-        let mut first_err = None;
-        for k in 0..self.axes.len() {
-            let n = self.axes[k].cfg.node;
-            let r = self
-                .write(n, obj::CONTROLWORD, 0, &cw::DISABLE_VOLTAGE.to_le_bytes())
-                .and_then(|()| self.write(n, obj::HEARTBEAT_CONSUMER, 1, &0u32.to_le_bytes()));
-            let _ = self.send(&nmt_frame(nmt::PRE_OPERATIONAL, n));
-            if let Err(e) = r {
-                first_err.get_or_insert(e);
-            }
-        }
-        match first_err {
-            Some(e) if was_running => Err(e),
+        let r = self.power_off(0..self.axes.len(), true);
+        // A drive that is still powered keeps its consumer: the host now falls silent on purpose.
+        self.guarding = false;
+        match r {
+            Err(e) if was_running => Err(e),
             _ => Ok(()),
         }
     }
@@ -762,12 +970,12 @@ impl<B: CanBus> Slave for Epos2Slave<B> {
                 a.setpoint_qc,
                 a.command_ma,
             );
-            self.send(&f)?;
+            self.tick_send(&f)?;
         }
         if self.ticks.is_multiple_of(self.hb_every) {
-            self.send(&heartbeat_frame(self.cfg.host_node, NmtState::Operational))?;
+            self.tick_send(&heartbeat_frame(self.cfg.host_node, NmtState::Operational))?;
         }
-        self.send(&sync_frame())?;
+        self.tick_send(&sync_frame())?;
         self.ticks += 1;
         self.t += dt;
         self.poll();
@@ -802,12 +1010,21 @@ impl<B: CanBus> Slave for Epos2Slave<B> {
             }
         }
         if self.status == DeviceStatus::Faulted {
-            return Err(Error::Faulted {
-                device: self.info.id.clone(),
-                reason: self.fault.clone().unwrap_or_default(),
-            });
+            return Err(self.faulted_error());
         }
         Ok(self.state())
+    }
+}
+
+impl<B: CanBus> Epos2Slave<B> {
+    /// One frame of a servo tick: a failed send leaves the axes half-commanded, so it latches
+    /// the fault (every axis quick stop, current 0) and reports it.
+    fn tick_send(&mut self, f: &CanFrame) -> Result<()> {
+        if let Err(e) = self.send(f) {
+            self.latch(format!("{e}; all axes stopped"));
+            return Err(self.faulted_error());
+        }
+        Ok(())
     }
 }
 
@@ -818,6 +1035,8 @@ fn current_ma(a: &AxisConfig, f: f64) -> i16 {
 
 impl<B: CanBus> Drop for Epos2Slave<B> {
     fn drop(&mut self) {
-        let _ = self.stop();
+        if !self.closed {
+            let _ = self.stop();
+        }
     }
 }

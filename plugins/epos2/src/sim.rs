@@ -7,6 +7,27 @@
 //!
 //! Simulated time advances by the communication cycle period (0x1006) on each SYNC, and by
 //! [`SimNode::advance`] (time passing without SYNC, e.g. a host that died).
+//!
+//! The rules the driver relies on, each enforced here with its source:
+//!
+//! - PDO mapping (CiA 301, objects 1400h-1BFFh): the mapping object is written only while the
+//!   PDO is invalid (COB-ID bit 31 set), else abort 0x08000020; its entries only while its
+//!   sub-index 0 is 0, else abort 0x06010003 (maxon's code for "sub-index 0 must be 0 for write
+//!   access"); the COB-ID of a valid PDO is not changed, abort 0x06090030.
+//! - Heartbeat consumer (CiA 301, object 1016h): monitoring starts with the first heartbeat
+//!   received after the entry is written; silence longer than its time is a heartbeat event,
+//!   which the EPOS2 handles as a fault (EMCY 0x8130) with quick stop.
+//! - CiA 402 state machine (CiA 402 device control, transitions 2-15): commands that are not a
+//!   transition of the present state are ignored; a fault is left only by a rising edge of
+//!   controlword bit 7, and not while its cause persists.
+//! - Statusword values of each state: EPOS2 Firmware Specification, "Device Control".
+//! - No SDO in NMT stopped; PDOs only in operational (CiA 301, NMT state machine).
+//!
+//! For the atomicity tests, an SDO request can be made to fail ([`SdoFault`]: an abort or no
+//! answer) by its position on the bus ([`SimNet::fail_nth_sdo`]) or its object
+//! ([`SimNode::fail_object`]), and a drive can be put in a fault that a reset does not clear
+//! ([`SimNode::inject_persistent_fault`]). The node counts every enable of operation that came
+//! while it was not guarding the host ([`NodeStats::unguarded_enables`]).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
@@ -76,6 +97,20 @@ pub struct NodeStats {
     pub tpdos: u64,
     /// EMCYs sent.
     pub emcys: u64,
+    /// SDO transfers the host started (initiate requests; segments not counted).
+    pub sdo_requests: u64,
+    /// Transitions into operation enabled while no consumer heartbeat was monitoring the host
+    /// (entry 0x1016:1 zero, or no heartbeat received since it was written): torque unguarded.
+    pub unguarded_enables: u64,
+}
+
+/// A failure injected into a node's SDO server.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SdoFault {
+    /// The transfer is aborted with this code.
+    Abort(u32),
+    /// The request is not answered: the client times out.
+    Silent,
 }
 
 #[derive(Debug)]
@@ -115,6 +150,9 @@ pub struct SimNode {
     seg: Option<Segmented>,
     error_code: u16,
     stats: NodeStats,
+    fail_next: Option<SdoFault>,
+    fail_object: Option<(u16, u8, SdoFault)>,
+    persistent_fault: Option<u16>,
 }
 
 fn le(v: u32, n: usize) -> Vec<u8> {
@@ -141,6 +179,9 @@ impl SimNode {
             seg: None,
             error_code: 0,
             stats: NodeStats::default(),
+            fail_next: None,
+            fail_object: None,
+            persistent_fault: None,
         };
         n.reset_od();
         out.push(heartbeat_frame(p.node, NmtState::BootUp));
@@ -155,6 +196,8 @@ impl SimNode {
         };
         e(obj::DEVICE_TYPE, 0, Ro, le(0x0002_0192, 4)); // CiA 402 servo drive
         e(obj::ERROR_REGISTER, 0, Ro, vec![0]);
+        e(obj::ERROR_HISTORY, 0, Ro, vec![0]); // CiA 301 1003h: number of errors
+        e(obj::ERROR_HISTORY, 1, Ro, le(0, 4)); // the newest, code in bits 0-15
         e(obj::CYCLE_PERIOD, 0, Rw, le(0, 4));
         e(0x1008, 0, Ro, b"EPOS2 24/5".to_vec()); // manufacturer device name
         e(obj::HEARTBEAT_CONSUMER, 0, Ro, vec![1]);
@@ -269,6 +312,39 @@ impl SimNode {
         self.fault(code, out);
     }
 
+    /// Puts the drive into fault with `code` whose cause persists: a fault reset does not clear it.
+    pub fn inject_persistent_fault(&mut self, code: u16, out: &mut Vec<CanFrame>) {
+        self.persistent_fault = Some(code);
+        self.fault(code, out);
+    }
+
+    /// Every SDO request for `index:sub` from now on fails with `fault` (`None`: none does).
+    pub fn fail_object(&mut self, target: Option<(u16, u8, SdoFault)>) {
+        self.fail_object = target;
+    }
+
+    /// The value of `index:sub` in the object dictionary (zero-extended), `None` if absent.
+    pub fn object(&self, index: u16, sub: u8) -> Option<u32> {
+        self.od.get(&(index, sub)).map(|_| self.get(index, sub))
+    }
+
+    /// Whether a consumer heartbeat is monitoring a producer (the host): entry 0x1016:1 set and
+    /// a heartbeat received since it was written (CiA 301, 1016h: monitoring starts then).
+    pub fn guarded(&self) -> bool {
+        self.get(obj::HEARTBEAT_CONSUMER, 1) & 0xFFFF != 0
+            && self.host_hb_last.is_some()
+            && !self.heartbeat_lost
+    }
+
+    /// Whether the power stage can drive current now (operation enabled, or braking in quick
+    /// stop or fault reaction).
+    pub fn torque_possible(&self) -> bool {
+        matches!(
+            self.state,
+            State::OperationEnabled | State::QuickStopActive | State::FaultReactionActive
+        )
+    }
+
     fn qc(&self) -> i32 {
         (self.theta / std::f64::consts::TAU * 4.0 * f64::from(self.p.encoder_lines)).round() as i32
     }
@@ -283,6 +359,8 @@ impl SimNode {
             State::FaultReactionActive
         };
         self.error_code = code;
+        self.set(obj::ERROR_HISTORY, 0, 1);
+        self.set(obj::ERROR_HISTORY, 1, u32::from(code));
         let reg = if code & 0xFF00 == 0x8100 { 0x11 } else { 0x01 }
             | if code == 0x8611 { 0x20 } else { 0 };
         self.set(obj::ERROR_REGISTER, 0, reg);
@@ -330,6 +408,8 @@ impl SimNode {
         self.last_cw = c;
         let s = self.state;
         self.state = match s {
+            // CiA 402 transition 15 needs the cause gone: a persisting fault stays.
+            State::Fault if rising_reset && self.persistent_fault.is_some() => s,
             State::Fault if rising_reset => {
                 self.error_code = 0;
                 self.heartbeat_lost = false;
@@ -363,6 +443,10 @@ impl SimNode {
             State::ReadyToSwitchOn if c & 0x8F == 0x0F => State::SwitchedOn,
             _ => s,
         };
+        if self.state == State::OperationEnabled && s != State::OperationEnabled && !self.guarded()
+        {
+            self.stats.unguarded_enables += 1;
+        }
         self.update_statusword();
     }
 
@@ -525,8 +609,27 @@ impl SimNode {
                 }
                 self.set(obj::MODES_DISPLAY, 0, v);
             }
+            // CiA 301 1400h/1800h: bits 0-29 of a valid PDO's COB-ID do not change.
+            obj::RPDO1_COMM | obj::TPDO1_COMM
+                if sub == 1
+                    && pdo_valid(self, index)
+                    && v & 0x8000_0000 == 0
+                    && v & 0x3FFF_FFFF != self.get(index, 1) & 0x3FFF_FFFF =>
+            {
+                return Err(abort::VALUE);
+            }
+            // CiA 301 1600h/1A00h: the mapping changes only while the PDO is invalid ...
             obj::RPDO1_MAP if pdo_valid(self, obj::RPDO1_COMM) => return Err(abort::CANNOT_STORE),
             obj::TPDO1_MAP if pdo_valid(self, obj::TPDO1_COMM) => return Err(abort::CANNOT_STORE),
+            // ... and its entries only while sub-index 0 is 0.
+            obj::RPDO1_MAP | obj::TPDO1_MAP if sub != 0 && self.get(index, 0) != 0 => {
+                return Err(abort::SUB0_NOT_ZERO);
+            }
+            // CiA 301 1016h: a new consumer entry monitors from the next heartbeat received.
+            obj::HEARTBEAT_CONSUMER => {
+                self.host_hb_last = None;
+                self.heartbeat_lost = false;
+            }
             obj::RPDO1_MAP | obj::TPDO1_MAP if sub == 0 => {
                 let mut bits = 0;
                 for s in 1..=v as u8 {
@@ -566,6 +669,18 @@ impl SimNode {
         }
         let index = u16::from_le_bytes([d[1], d[2]]);
         let sub = d[3];
+        if matches!(d[0] >> 5, 1 | 2) {
+            self.stats.sdo_requests += 1;
+            let by_object = self
+                .fail_object
+                .filter(|(i, s, _)| (*i, *s) == (index, sub))
+                .map(|t| t.2);
+            match self.fail_next.take().or(by_object) {
+                Some(SdoFault::Silent) => return,
+                Some(SdoFault::Abort(code)) => return self.sdo_abort(index, sub, code, out),
+                None => {}
+            }
+        }
         match d[0] >> 5 {
             1 => {
                 if d[0] & 0x02 != 0 {
@@ -794,6 +909,9 @@ fn sdo_frame(node: u8, cs: u8, index: u16, sub: u8, data: [u8; 4]) -> CanFrame {
 pub struct SimNet {
     nodes: Vec<(SimNode, MemBus)>,
     out: Vec<CanFrame>,
+    sdo_seen: usize,
+    fail_at: Option<(usize, SdoFault)>,
+    failed: Option<(u8, u16, u8)>,
 }
 
 impl SimNet {
@@ -804,6 +922,21 @@ impl SimNet {
             for (node, ep) in &mut self.nodes {
                 while let Ok(Some(f)) = ep.recv() {
                     any = true;
+                    let d = f.data();
+                    if f.id() == COB_SDO_RX + u16::from(node.node())
+                        && d.len() == 8
+                        && matches!(d[0] >> 5, 1 | 2)
+                        && node.nmt != NmtState::Stopped
+                    {
+                        if let Some((n, fault)) = self.fail_at
+                            && n == self.sdo_seen
+                        {
+                            node.fail_next = Some(fault);
+                            self.failed =
+                                Some((node.node(), u16::from_le_bytes([d[1], d[2]]), d[3]));
+                        }
+                        self.sdo_seen += 1;
+                    }
                     node.on_frame(&f, &mut self.out);
                 }
                 for f in self.out.drain(..) {
@@ -822,6 +955,40 @@ impl SimNet {
             node.advance(dt, &mut self.out);
             for f in self.out.drain(..) {
                 let _ = ep.send(&f);
+            }
+        }
+    }
+
+    /// SDO requests (initiates) the nodes have received so far, all nodes together.
+    pub fn sdo_requests(&self) -> usize {
+        self.sdo_seen
+    }
+
+    /// The `n`-th SDO request on the bus (0-based, counted by [`SimNet::sdo_requests`]) fails
+    /// with `fault`, at whichever node it is for.
+    pub fn fail_nth_sdo(&mut self, n: usize, fault: SdoFault) {
+        self.fail_at = Some((n, fault));
+        self.failed = None;
+    }
+
+    /// The request [`SimNet::fail_nth_sdo`] made fail: node, index, sub-index.
+    pub fn failed_request(&self) -> Option<(u8, u16, u8)> {
+        self.failed
+    }
+
+    /// Every node's id.
+    pub fn node_ids(&self) -> Vec<u8> {
+        self.nodes.iter().map(|(n, _)| n.node()).collect()
+    }
+
+    /// Faults node `id` with a cause that persists (a reset does not clear it; EMCY sent).
+    pub fn inject_persistent_fault(&mut self, id: u8, code: u16) {
+        for (node, ep) in &mut self.nodes {
+            if node.node() == id {
+                node.inject_persistent_fault(code, &mut self.out);
+                for f in self.out.drain(..) {
+                    let _ = ep.send(&f);
+                }
             }
         }
     }
@@ -871,7 +1038,13 @@ impl SimBus {
         }
         SimBus {
             host,
-            net: Arc::new(Mutex::new(SimNet { nodes, out })),
+            net: Arc::new(Mutex::new(SimNet {
+                nodes,
+                out,
+                sdo_seen: 0,
+                fail_at: None,
+                failed: None,
+            })),
         }
     }
 
