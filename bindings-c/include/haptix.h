@@ -819,7 +819,12 @@ haptix_status haptix_device_last_error(const struct haptix_host_device *device,
 // `[servo]` One tick of a master: applies `command` (NULL: keep the last command) and writes the
 // state read at the same instant to `*out`. `HAPTIX_STATUS_UNSUPPORTED` on a device without the master
 // role, `HAPTIX_STATUS_NOT_STARTED` before `haptix_device_start`, `HAPTIX_STATUS_NOT_FINITE` (command
-// refused, output zeroed) for NaN or infinity. No allocation on success.
+// refused, output zeroed) for NaN or infinity. `HAPTIX_STATUS_FAULTED` (nothing written to `*out`)
+// when the device is latched faulted: its plugin reported a fault or a panic, returned a state with a
+// NaN or infinite value, or returned a status the ABI does not define (the message, in
+// `haptix_device_last_error`, has the raw value); from then on the plugin gets the safe command on
+// every exchange until `haptix_device_stop` and `haptix_device_start`. Also `HAPTIX_STATUS_FAULTED`
+// after the process guards closed the device (the process is ending). No allocation on success.
 //
 // # Safety
 // `device` is NULL or live; `command` is NULL or valid for a read; `out` is NULL or valid.
@@ -1092,6 +1097,44 @@ haptix_status haptix_servo_simulate(double rate_hz,
                                     haptix_servo_tick_fn callback,
                                     void *user,
                                     uint64_t *out_ticks);
+
+// `[main]` Installs the process guards now; the first `haptix_registry_open` does it otherwise. They
+// are: a watcher of SIGINT, SIGTERM, SIGHUP and SIGQUIT (the library's handler only wakes a thread of
+// its own; that thread ends every servo loop, zeroes, stops and closes every open device, then
+// re-raises the signal with its default action, so the exit status stays 128+N) and an `atexit`
+// handler that zeroes, stops and closes every device still open when the process calls `exit()`
+// or returns from `main`. Idempotent. Writes 1 to `*out_installed` (may be NULL) when they are
+// installed, 0 when the host opted out (`HAPTIX_NO_PROCESS_GUARDS=1` in the environment, or
+// `haptix_disable_process_guards`).
+//
+// # Safety
+// `out_installed` is NULL or valid for a write.
+haptix_status haptix_install_process_guards(uint32_t *out_installed);
+
+// `[main]` Keeps the process guards from being installed, for a host with signal handlers of its
+// own: call it before the first `haptix_registry_open`. That host then calls
+// `haptix_safe_shutdown` itself when it ends (from its main loop, never from a signal handler).
+// `HAPTIX_STATUS_INVALID_ARGUMENT` when the guards are installed already.
+haptix_status haptix_disable_process_guards(void);
+
+// `[main]` Ends every servo loop of the process (each stops calling its callback after the current
+// tick), waits up to `grace_s` seconds for them, then zeroes, stops and closes every device opened
+// through the library that is still open. One-way: devices closed here answer every later call
+// with `HAPTIX_STATUS_FAULTED`, and a servo loop started afterwards ends at once; free the handles
+// as usual. Writes the number of devices it closed to `*out_closed` (may be NULL). Call it from an
+// ordinary thread, never from a signal handler (it takes locks and waits). `grace_s` must be finite
+// and in [0, 60].
+//
+// # Safety
+// `out_closed` is NULL or valid for a write.
+haptix_status haptix_safe_shutdown(double grace_s, size_t *out_closed);
+
+// `[any]` 1 to `*out` once shutdown has been requested (a signal the guards caught, `exit()`, or
+// `haptix_safe_shutdown`), else 0: a host's own loop can poll it to end cleanly.
+//
+// # Safety
+// `out` is NULL or valid for a write.
+haptix_status haptix_shutdown_requested(uint32_t *out);
 
 #ifdef __cplusplus
 }  // extern "C"

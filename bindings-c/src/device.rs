@@ -214,7 +214,12 @@ fn no_role(d: &dyn Device, role: &str) -> Error {
 /// `[servo]` One tick of a master: applies `command` (NULL: keep the last command) and writes the
 /// state read at the same instant to `*out`. `HAPTIX_STATUS_UNSUPPORTED` on a device without the master
 /// role, `HAPTIX_STATUS_NOT_STARTED` before `haptix_device_start`, `HAPTIX_STATUS_NOT_FINITE` (command
-/// refused, output zeroed) for NaN or infinity. No allocation on success.
+/// refused, output zeroed) for NaN or infinity. `HAPTIX_STATUS_FAULTED` (nothing written to `*out`)
+/// when the device is latched faulted: its plugin reported a fault or a panic, returned a state with a
+/// NaN or infinite value, or returned a status the ABI does not define (the message, in
+/// `haptix_device_last_error`, has the raw value); from then on the plugin gets the safe command on
+/// every exchange until `haptix_device_stop` and `haptix_device_start`. Also `HAPTIX_STATUS_FAULTED`
+/// after the process guards closed the device (the process is ending). No allocation on success.
 ///
 /// # Safety
 /// `device` is NULL or live; `command` is NULL or valid for a read; `out` is NULL or valid.

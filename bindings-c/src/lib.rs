@@ -22,6 +22,7 @@ pub mod needle;
 pub mod record;
 pub mod registry;
 pub mod servo;
+pub mod shutdown;
 
 pub use channel::*;
 pub use device::*;
@@ -29,6 +30,7 @@ pub use needle::*;
 pub use record::*;
 pub use registry::*;
 pub use servo::*;
+pub use shutdown::*;
 
 /// Major version of libhaptix.
 pub const HAPTIX_VERSION_MAJOR: u32 = 0;

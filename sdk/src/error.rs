@@ -92,6 +92,16 @@ impl ErrorKind {
         })
     }
 
+    /// Whether `status` is one of the ABI's codes (`HAPTIX_STATUS_OK` or a `HAPTIX_STATUS_*` error).
+    /// A plugin that returns any other value is broken: the host latches its device faulted.
+    pub fn is_abi_status(status: abi::haptix_status) -> bool {
+        matches!(
+            status,
+            abi::HAPTIX_STATUS_OK | abi::HAPTIX_STATUS_INVALID_ARGUMENT
+                ..=abi::HAPTIX_STATUS_TIMEOUT | abi::HAPTIX_STATUS_PANIC
+        )
+    }
+
     /// A short fixed description, the text of `haptix_status_describe`.
     pub fn describe(self) -> &'static str {
         match self {
@@ -247,6 +257,13 @@ mod tests {
         }
         assert_eq!(ErrorKind::from_status(abi::HAPTIX_STATUS_OK), None);
         assert_eq!(ErrorKind::from_status(0xdead_beef), Some(ErrorKind::Device));
+        assert!(ErrorKind::is_abi_status(abi::HAPTIX_STATUS_OK));
+        for k in kinds {
+            assert!(ErrorKind::is_abi_status(k.status()), "{k:?}");
+        }
+        for unknown in [1, 4242, 7000, 7015, 7098, 7100, 0xdead_beef] {
+            assert!(!ErrorKind::is_abi_status(unknown), "{unknown}");
+        }
     }
 
     #[test]

@@ -40,6 +40,7 @@ pub mod plugin;
 pub mod record;
 pub mod render;
 pub mod servo;
+pub mod shutdown;
 pub mod units;
 
 pub use device::{

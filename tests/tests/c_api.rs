@@ -471,3 +471,121 @@ fn channels_and_recording_work_from_c() {
         assert_eq!(value(&out, "mcap_identical"), 500.0, "{out}");
     }
 }
+
+#[path = "../src/cbuild.rs"]
+mod cbuild;
+
+/// A C host drives the probe plugin (tests/src/c/probe_plugin.c) through `haptix_master_exchange`:
+/// a NaN position is not passed on as OK, the device latches faulted with the raw value in its last
+/// error, the plugin gets zero force on every later exchange, and stop + start clear it. The same
+/// for a status the ABI does not define.
+#[test]
+fn a_plugin_state_with_nan_or_an_unknown_status_latches_through_the_c_api() {
+    const HOST: &str = r#"
+#include <stdio.h>
+#include <string.h>
+#include "haptix.h"
+
+int main(int argc, char **argv) {
+    haptix_registry *reg = NULL;
+    haptix_host_device *dev = NULL;
+    haptix_master_command cmd;
+    haptix_master_state st;
+    char config[1200], msg[512];
+    uint32_t status = 0;
+    haptix_status s;
+    int k;
+    if (argc < 4) return 2;
+    snprintf(config, sizeof config, "log = \"%s\"\nbad_after = 2\n%s\n", argv[2], argv[3]);
+    if (haptix_registry_new(&reg) || haptix_registry_load_file(reg, argv[1])) return 3;
+    if (haptix_registry_open(reg, "probe", "probe", config, &dev)) return 4;
+    if (haptix_device_start(dev, 1000.0)) return 5;
+    memset(&cmd, 0, sizeof cmd);
+    cmd.force.z = 1.5;
+    for (k = 0; k < 2; k++)
+        if (haptix_master_exchange(dev, &cmd, &st)) return 6;
+    memset(&st, 0, sizeof st);
+    st.position.z = 123.0;
+    s = haptix_master_exchange(dev, &cmd, &st);
+    haptix_device_last_error(dev, msg, sizeof msg, NULL);
+    printf("bad_status %u\n", (unsigned)s);
+    printf("untouched_z %g\n", st.position.z);
+    printf("message %s\n", msg);
+    haptix_device_status(dev, &status);
+    printf("device_status %u\n", (unsigned)status);
+    printf("later_status %u\n", (unsigned)haptix_master_exchange(dev, &cmd, &st));
+    if (haptix_device_stop(dev) || haptix_device_start(dev, 1000.0)) return 7;
+    haptix_device_status(dev, &status);
+    printf("restarted_status %u\n", (unsigned)status);
+    printf("restarted_exchange %u\n", (unsigned)haptix_master_exchange(dev, &cmd, &st));
+    haptix_device_free(dev);
+    haptix_registry_free(reg);
+    printf("ok\n");
+    return 0;
+}
+"#;
+    let dir = tmp();
+    let plugin = cbuild::probe_plugin(dir.path());
+    let exe = cbuild::c_host(dir.path(), "latch_host", HOST);
+    for (bad, want) in [
+        (
+            "bad = \"nan_position\"",
+            "master state that is not finite: position = (0, 0, NaN)",
+        ),
+        (
+            "bad = \"status\"\nstatus = 4242",
+            "returned status 4242 from master, which is not a status of the ABI",
+        ),
+    ] {
+        let log = dir.path().join(format!("{}.log", bad.len()));
+        let out = run(
+            &exe,
+            &[plugin.to_str().unwrap(), log.to_str().unwrap(), bad],
+            &[],
+        );
+        assert_eq!(value(&out, "bad_status"), 7008.0, "FAULTED\n{out}");
+        assert_eq!(
+            value(&out, "untouched_z"),
+            123.0,
+            "no output on failure\n{out}"
+        );
+        assert!(out.contains(want), "{out}");
+        assert!(
+            out.contains("message device probe is faulted: plugin "),
+            "{out}"
+        );
+        assert_eq!(
+            value(&out, "device_status"),
+            2.0,
+            "HAPTIX_DEVICE_FAULTED\n{out}"
+        );
+        assert_eq!(value(&out, "later_status"), 7008.0, "{out}");
+        assert_eq!(value(&out, "restarted_status"), 1.0, "RUNNING again\n{out}");
+        assert_eq!(value(&out, "restarted_exchange"), 0.0, "{out}");
+        let log = std::fs::read_to_string(&log).unwrap();
+        let lines: Vec<&str> = log.lines().collect();
+        // open, start, 2 good ticks, the bad one; then zero force (at the latch and the later
+        // exchange), stop, start, 1.5 N again, stop, close.
+        assert_eq!(
+            lines[..5],
+            [
+                "open",
+                "start",
+                "exchange 0 0 1.5",
+                "exchange 0 0 1.5",
+                "exchange 0 0 1.5"
+            ],
+            "{log}"
+        );
+        let restart = lines.iter().position(|l| *l == "stop").unwrap();
+        assert!(
+            restart > 5 && lines[5..restart].iter().all(|l| *l == "exchange 0 0 0"),
+            "{log}"
+        );
+        assert_eq!(
+            lines[restart..],
+            ["stop", "start", "exchange 0 0 1.5", "stop", "close"],
+            "{log}"
+        );
+    }
+}

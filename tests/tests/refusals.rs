@@ -19,14 +19,41 @@ fn refusal(path: &std::path::Path) -> String {
 fn a_text_file_renamed_so_is_not_a_shared_library() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("libfake_plugin.so");
-    std::fs::write(&p, "this is not an ELF file\n").unwrap();
-    assert!(refusal(&p).contains("not a loadable shared library"));
+    // Longer than an ELF header, so the loader reads it and finds no ELF magic.
+    std::fs::write(&p, "this is not an ELF file\n".repeat(8)).unwrap();
+    let m = refusal(&p);
+    // dlerror's own reason comes through, not just "dlopen failed".
+    assert!(
+        m.contains("not a loadable shared library: dlopen failed: ") && m.contains("ELF header"),
+        "{m}"
+    );
+}
+
+#[test]
+fn a_folder_named_like_a_plugin_is_refused_as_a_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("libfolder_plugin.so");
+    std::fs::create_dir(&p).unwrap();
+    let m = refusal(&p);
+    assert!(m.contains("is a folder, not a shared-library file"), "{m}");
+}
+
+#[test]
+fn an_empty_file_says_why_it_is_not_a_library() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("libempty_plugin.so");
+    std::fs::write(&empty, "").unwrap();
+    let m = refusal(&empty);
+    // The reason after "dlopen failed" is dlerror's, which names the file again.
+    let (_, reason) = m.split_once("dlopen failed: ").expect(&m);
+    assert!(reason.contains("libempty_plugin.so"), "{m}");
 }
 
 #[test]
 fn a_missing_file_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    assert!(refusal(&dir.path().join("libnothing_plugin.so")).contains("no such file"));
+    let m = refusal(&dir.path().join("libnothing_plugin.so"));
+    assert!(m.ends_with("refused: no such file"), "{m}");
 }
 
 #[test]

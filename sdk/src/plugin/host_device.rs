@@ -53,8 +53,14 @@ struct Table {
 /// A device opened through a plugin's C ABI, driven through the same traits as a built-in device.
 ///
 /// It checks the plugin's tables before the first call, rejects NaN and infinite commands before they
-/// cross (and sends the safe command instead), latches faulted when the plugin reports a panic or a
-/// fault, and stops and closes the device when dropped. It keeps the plugin loaded while it lives.
+/// cross (and sends the safe command instead), and stops and closes the device when dropped. It keeps
+/// the plugin loaded while it lives.
+///
+/// It latches the device faulted when the plugin reports a panic or a fault, returns a state with a
+/// NaN or infinite value, or returns a status the ABI does not define. A latched device's exchanges
+/// return [`Error::Faulted`] (`HAPTIX_STATUS_FAULTED`) with the raw value in the message, and send the
+/// plugin the safe command (zero force; hold for a slave) from that call on; `stop` and then `start`
+/// clear the latch.
 #[derive(Debug)]
 pub struct PluginDevice {
     handle: *mut abi::haptix_device,
@@ -251,18 +257,28 @@ impl PluginDevice {
         String::from_utf8_lossy(&buf[..n]).into_owned()
     }
 
-    /// Turns a status into a result, latching the device faulted on PANIC and FAULTED.
+    /// Turns a status into a result, latching the device faulted on PANIC and FAULTED, and on a
+    /// status the ABI does not define (the plugin is broken: its output is zeroed from now on).
     fn check(&mut self, what: &str, status: abi::haptix_status) -> Result<()> {
+        if !ErrorKind::is_abi_status(status) {
+            let reason = format!(
+                "plugin {} returned status {status} from {what}, which is not a status of the ABI",
+                self.lib.path.display()
+            );
+            return Err(self.latch(reason));
+        }
         let Some(kind) = ErrorKind::from_status(status) else {
             return Ok(());
         };
         let detail = self.last_error();
+        let id = self.info.id.clone();
+        // The plugin's message often carries the same prefix as the host's error (a Rust plugin's is
+        // this very error's text): keep one.
         let message = if detail.is_empty() {
             kind.describe().to_owned()
         } else {
-            detail
+            strip_device_prefix(&id, &detail).to_owned()
         };
-        let id = self.info.id.clone();
         match kind {
             ErrorKind::Panic => {
                 self.latched = Some(message.clone());
@@ -283,6 +299,18 @@ impl PluginDevice {
                 kind,
                 message: format!("device {id}: {what}: {message}"),
             }),
+        }
+    }
+
+    /// Latches the device faulted for a fault the host found, zeroing its output now; every later
+    /// exchange sends the safe command again and fails, until `stop` and `start`.
+    fn latch(&mut self, what: String) -> Error {
+        let reason = format!("{what}; latched faulted, output zeroed (stop and start clear it)");
+        self.latched = Some(reason.clone());
+        self.send_safe();
+        Error::Faulted {
+            device: self.info.id.clone(),
+            reason,
         }
     }
 
@@ -325,6 +353,7 @@ impl PluginDevice {
         command: Option<&C>,
         validate: fn(&C) -> Result<()>,
         to_abi: fn(C) -> A,
+        not_finite: fn(&S) -> Option<String>,
     ) -> Result<S> {
         let Some(f) = f else {
             return Err(Error::Unsupported(format!(
@@ -333,6 +362,8 @@ impl PluginDevice {
             )));
         };
         if let Some(e) = self.latched_error() {
+            // Faulted: the plugin gets zero force every tick the host is still called.
+            self.send_safe();
             return Err(e);
         }
         let abi_command;
@@ -351,8 +382,69 @@ impl PluginDevice {
         // SAFETY: the plugin's checked exchange, a live handle, a NULL or valid command, a valid out.
         let status = unsafe { f(self.handle, ptr, &mut out) };
         self.check(role, status)?;
+        if let Some(bad) = not_finite(&out) {
+            let what = format!(
+                "plugin {} returned a {role} state that is not finite: {bad}",
+                self.lib.path.display()
+            );
+            return Err(self.latch(what));
+        }
         Ok(out)
     }
+}
+
+/// `device X is faulted: ` or `device X: ` at the start of a plugin's message, once.
+fn strip_device_prefix<'a>(id: &str, message: &'a str) -> &'a str {
+    let Some(rest) = message
+        .strip_prefix("device ")
+        .and_then(|m| m.strip_prefix(id))
+    else {
+        return message;
+    };
+    rest.strip_prefix(" is faulted: ")
+        .or_else(|| rest.strip_prefix(": "))
+        .unwrap_or(message)
+}
+
+fn finite(v: &abi::haptix_vec3) -> bool {
+    v.x.is_finite() && v.y.is_finite() && v.z.is_finite()
+}
+
+/// The first non-finite value of a state, with its raw numbers (no allocation when all are finite).
+fn first_non_finite(t: f64, vectors: &[(&str, &abi::haptix_vec3)]) -> Option<String> {
+    if !t.is_finite() {
+        return Some(format!("t = {t}"));
+    }
+    vectors
+        .iter()
+        .find(|(_, v)| !finite(v))
+        .map(|(name, v)| format!("{name} = ({}, {}, {})", v.x, v.y, v.z))
+}
+
+fn master_not_finite(s: &abi::haptix_master_state) -> Option<String> {
+    first_non_finite(
+        s.t,
+        &[
+            ("position", &s.position),
+            ("velocity", &s.velocity),
+            ("force", &s.force),
+        ],
+    )
+}
+
+fn slave_not_finite(s: &abi::haptix_slave_state) -> Option<String> {
+    first_non_finite(
+        s.t,
+        &[
+            ("position", &s.position),
+            ("velocity", &s.velocity),
+            ("contact_force", &s.contact_force),
+        ],
+    )
+}
+
+fn cutaneous_not_finite(s: &abi::haptix_cutaneous_state) -> Option<String> {
+    first_non_finite(s.t, &[("force", &s.force), ("target", &s.target)])
 }
 
 impl Device for PluginDevice {
@@ -417,16 +509,30 @@ impl Device for PluginDevice {
 impl Master for PluginDevice {
     fn exchange(&mut self, command: Option<&MasterCommand>) -> Result<MasterState> {
         let f = self.table.master;
-        self.exchange_with(f, "master", command, MasterCommand::validate, Into::into)
-            .map(Into::into)
+        self.exchange_with(
+            f,
+            "master",
+            command,
+            MasterCommand::validate,
+            Into::into,
+            master_not_finite,
+        )
+        .map(Into::into)
     }
 }
 
 impl Slave for PluginDevice {
     fn exchange(&mut self, command: Option<&SlaveCommand>) -> Result<SlaveState> {
         let f = self.table.slave;
-        self.exchange_with(f, "slave", command, SlaveCommand::validate, Into::into)
-            .map(Into::into)
+        self.exchange_with(
+            f,
+            "slave",
+            command,
+            SlaveCommand::validate,
+            Into::into,
+            slave_not_finite,
+        )
+        .map(Into::into)
     }
 }
 
@@ -439,6 +545,7 @@ impl Cutaneous for PluginDevice {
             command,
             CutaneousCommand::validate,
             Into::into,
+            cutaneous_not_finite,
         )
         .map(Into::into)
     }
@@ -446,7 +553,8 @@ impl Cutaneous for PluginDevice {
 
 impl Drop for PluginDevice {
     fn drop(&mut self) {
-        if self.started && self.latched.is_none() {
+        // Latched or not: a faulted device gets the safe command and `stop` too.
+        if self.started {
             self.send_safe();
             // SAFETY: the plugin's checked stop, a live handle.
             unsafe { (self.table.stop)(self.handle) };

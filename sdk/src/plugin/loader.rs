@@ -47,6 +47,18 @@ fn refuse(path: &Path, reason: impl Into<String>) -> Error {
     }
 }
 
+/// An error with its sources: libloading's "dlopen failed" carries dlerror's reason as its source.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        out.push_str(": ");
+        out.push_str(&s.to_string());
+        source = s.source();
+    }
+    out
+}
+
 /// Reads a plugin-owned string field; NULL or bad UTF-8 is a refusal.
 ///
 /// # Safety
@@ -73,8 +85,15 @@ impl LoadedPlugin {
     /// returns the same plugin, so one registry dropping it never deinitialises it under another.
     pub fn load(path: impl AsRef<Path>) -> Result<LoadedPlugin> {
         let path = path.as_ref();
-        if !path.is_file() {
-            return Err(refuse(path, "no such file"));
+        match std::fs::metadata(path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(refuse(path, "no such file"));
+            }
+            Err(e) => return Err(refuse(path, format!("cannot read it: {e}"))),
+            Ok(m) if m.is_dir() => {
+                return Err(refuse(path, "is a folder, not a shared-library file"));
+            }
+            Ok(_) => {}
         }
         let key = path
             .canonicalize()
@@ -92,8 +111,12 @@ impl LoadedPlugin {
     fn load_new(path: &Path) -> Result<LoadedPlugin> {
         // SAFETY: loading a library runs its initialisers; a plugin file is trusted code by
         // definition (it is on the plugin path the user chose).
-        let lib = unsafe { libloading::Library::new(path) }
-            .map_err(|e| refuse(path, format!("not a loadable shared library: {e}")))?;
+        let lib = unsafe { libloading::Library::new(path) }.map_err(|e| {
+            refuse(
+                path,
+                format!("not a loadable shared library: {}", chain(&e)),
+            )
+        })?;
         // SAFETY: the symbol's type is `haptix_plugin_entry` by the ABI; we only read it after the
         // checks below, starting with the fields every version has (abi, struct_size).
         let sym = unsafe { lib.get::<*const abi::haptix_plugin_entry>(b"haptix_entry\0") }
@@ -281,7 +304,8 @@ impl Plugin for LoadedPlugin {
         }
         // SAFETY: a fresh handle from the plugin's `open`, owned by the wrapper from now on.
         let dev = unsafe { PluginDevice::from_raw(handle, self.lib.clone(), device_id) }?;
-        Ok(Box::new(dev))
+        // Registered for process-end safety (`crate::shutdown`).
+        Ok(crate::shutdown::register(Box::new(dev), &self.lib.name))
     }
 }
 

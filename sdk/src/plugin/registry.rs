@@ -179,12 +179,20 @@ impl Registry {
     }
 
     /// Opens `device_id` of the first plugin named `plugin` with a configuration string.
+    ///
+    /// The device is registered for process-end safety ([`crate::shutdown`]): a signal, `exit()` or
+    /// the end of the process zeroes, stops and closes it. The first open installs the process guards.
     pub fn open(&self, plugin: &str, device_id: &str, config: &str) -> Result<Box<dyn Device>> {
         let entry = self.find(plugin).ok_or_else(|| {
             let known: Vec<&str> = self.plugins.iter().map(|p| p.plugin.name()).collect();
             Error::NotFound(format!("plugin `{plugin}` (known: {})", known.join(", ")))
         })?;
-        entry.plugin.open(device_id, config)
+        let device = entry.plugin.open(device_id, config)?;
+        Ok(match entry.source {
+            PluginSource::BuiltIn => crate::shutdown::register(device, plugin),
+            // `LoadedPlugin::open` has registered it already.
+            PluginSource::File(_) => device,
+        })
     }
 }
 

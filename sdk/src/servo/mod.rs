@@ -13,6 +13,11 @@
 //! excepted). The watchdog flags every tick that starts later than [`ServoConfig::watchdog_late`], and
 //! the sides ([`MasterSide`], [`SlaveSide`]) zero their forces on it.
 //!
+//! Every loop also ends at its next tick when the process is shutting down
+//! ([`crate::shutdown::requested`]: a signal, `exit`, [`crate::shutdown::safe_shutdown`]): its task's
+//! [`ServoTask::stop`] zeroes and stops the devices, and the loop then closes the registered devices
+//! it drove, on its own thread.
+//!
 //! [`simulate`] runs the same task on the calling thread with simulated time, as fast as it computes:
 //! experiments and tests are deterministic and need not wait for the wall clock.
 
@@ -300,8 +305,10 @@ fn run<T: ServoTask>(
     let offset = start.saturating_duration_since(epoch).as_secs_f64();
     let mut k: u64 = 0;
     let mut prev: Option<Instant> = None;
+    let _running = crate::shutdown::LoopRunning::enter();
     let outcome = loop {
-        if stop.load(Ordering::Acquire) {
+        // A process-wide shutdown (a signal, `exit`): one relaxed load per tick.
+        if stop.load(Ordering::Acquire) || crate::shutdown::requested() {
             break Ok(());
         }
         let deadline = start + Duration::from_secs_f64(k as f64 * period);
@@ -354,6 +361,10 @@ fn run<T: ServoTask>(
     };
     // Zero the outputs whatever happened, on this thread.
     let stopped = catch_unwind(AssertUnwindSafe(|| task.stop()));
+    if crate::shutdown::requested() {
+        // The process is ending: close the devices this loop drove, on the thread that drove them.
+        crate::shutdown::close_devices_of_this_thread();
+    }
     match (outcome, stopped) {
         (Ok(()), Ok(())) => Ok(task),
         (Err(e), _) => Err(e),
@@ -423,6 +434,9 @@ pub fn simulate<T: ServoTask + ?Sized>(task: &mut T, rate_hz: f64, ticks: u64) -
     let dt = 1.0 / rate_hz;
     let mut run = 0;
     for k in 0..ticks {
+        if crate::shutdown::requested() {
+            break;
+        }
         let tick = Tick {
             index: k,
             t: k as f64 * dt,
