@@ -1,4 +1,13 @@
 //! [`FingertipDisplay`]: the driver, a haptix [`Cutaneous`] device over any [`HidTransport`].
+//!
+//! `start` is a checked sequence: handshake (a state report, whose acknowledged sequence number
+//! the commands continue from), arm the watchdog (a command with the motors off, acknowledged, the
+//! state reporting the watchdog armed with the time asked for), then enable the motors
+//! (acknowledged, the state reporting them on). The first failure is reported with its own error
+//! and the motors are commanded off; the motors are never enabled before the watchdog is armed,
+//! so from the first moment of force a host that dies is retracted by the firmware.
+
+use std::time::{Duration, Instant};
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
 use haptix::units::Aabb;
@@ -9,7 +18,7 @@ use haptix::{
 use crate::kinematics::{Geometry, Pose};
 use crate::protocol::{
     self, CMD_CLEAR_ESTOP, CMD_ENABLE, CMD_ESTOP, Command, FAULT_ESTOP, ID_INFO, ID_LIMITS,
-    REPORT_LEN, State,
+    REPORT_LEN, STATUS_MOTORS_ON, STATUS_WATCHDOG_ARMED, State,
 };
 use crate::transport::HidTransport;
 
@@ -22,6 +31,8 @@ pub struct DriverConfig {
     pub watchdog_ms: u16,
     /// The display's geometry.
     pub geometry: Geometry,
+    /// How long each step of `start` waits for the display's acknowledgement. 100 ms.
+    pub ack_timeout: Duration,
 }
 
 impl Default for DriverConfig {
@@ -30,6 +41,7 @@ impl Default for DriverConfig {
             finger_stiffness: None,
             watchdog_ms: 50,
             geometry: Geometry::default(),
+            ack_timeout: Duration::from_millis(100),
         }
     }
 }
@@ -143,6 +155,123 @@ impl<T: HidTransport> FingertipDisplay<T> {
         self.transport.write(&cmd.encode())
     }
 
+    fn step_err(&self, step: &str, e: Error) -> Error {
+        match e {
+            Error::Timeout(m) => Error::Timeout(format!("fingertip {}: {step}: {m}", self.info.id)),
+            Error::Faulted { device, reason } => Error::Faulted {
+                device,
+                reason: format!("{step}: {reason}"),
+            },
+            other => Error::Device {
+                device: self.info.id.clone(),
+                message: format!("{step}: {other}"),
+            },
+        }
+    }
+
+    /// Polls state reports until one satisfies `done` (corrupt ones are skipped), at most
+    /// `ack_timeout`.
+    fn wait_state(&mut self, what: &str, done: &dyn Fn(&State) -> bool) -> Result<State> {
+        let deadline = Instant::now() + self.cfg.ack_timeout;
+        loop {
+            let mut buf = [0u8; REPORT_LEN];
+            if self.transport.read(&mut buf)?
+                && let Ok(st) = State::decode(&buf)
+            {
+                self.last_state = st;
+                if done(&st) {
+                    return Ok(st);
+                }
+            }
+            if Instant::now() >= deadline {
+                return Err(Error::Timeout(format!(
+                    "{what} within {} ms",
+                    self.cfg.ack_timeout.as_millis()
+                )));
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    /// Sends `flags` and waits for the state report that acknowledges it.
+    fn command_acked(&mut self, flags: u8) -> Result<State> {
+        self.send(flags)?;
+        let seq = self.seq;
+        self.wait_state(&format!("command {seq} not acknowledged"), &|s| {
+            s.ack == seq
+        })
+    }
+
+    /// `start` without the undo.
+    fn start_sequence(&mut self) -> Result<()> {
+        // 1. Handshake: a state report; commands continue from the one it acknowledges.
+        let st = self
+            .wait_state("no state report", &|_| true)
+            .map_err(|e| self.step_err("handshake", e))?;
+        self.seq = st.ack;
+        if st.faults & FAULT_ESTOP != 0 {
+            return Err(Error::Faulted {
+                device: self.info.id.clone(),
+                reason: "the display's emergency stop is latched; clear it first".into(),
+            });
+        }
+        // 2. Arm the watchdog with the motors off, and see it armed with the time asked for.
+        let st = self
+            .command_acked(0)
+            .map_err(|e| self.step_err("arming the watchdog", e))?;
+        let asked = self.cfg.watchdog_ms;
+        if st.status & STATUS_WATCHDOG_ARMED == 0
+            || st.watchdog_ms == 0
+            || (asked != 0 && st.watchdog_ms != asked)
+        {
+            return Err(self.step_err(
+                "arming the watchdog",
+                Error::invalid(format!(
+                    "the display reports its watchdog {} ({} ms, {asked} ms asked; 0 = default)",
+                    if st.status & STATUS_WATCHDOG_ARMED == 0 {
+                        "not armed"
+                    } else {
+                        "armed with another time"
+                    },
+                    st.watchdog_ms
+                )),
+            ));
+        }
+        // 3. Only now the motors.
+        let st = self
+            .command_acked(CMD_ENABLE)
+            .map_err(|e| self.step_err("enabling the motors", e))?;
+        if st.status & STATUS_MOTORS_ON == 0 {
+            return Err(self.step_err(
+                "enabling the motors",
+                Error::invalid(format!(
+                    "the display did not enable them (faults {:#06x})",
+                    st.faults
+                )),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Commands the motors off (platform retracts) and waits for the acknowledgement.
+    fn motors_off(&mut self) -> Result<()> {
+        self.targets = [0.0; 3];
+        self.target = Vec3::ZERO;
+        self.command_acked(0).map(|_| ())
+    }
+
+    /// What commanding the motors off after a failure did, for the error message.
+    fn off_tail(&self, off: Result<()>) -> String {
+        match off {
+            Ok(()) => "motors commanded off (acknowledged)".into(),
+            Err(e) => format!(
+                "commanding the motors off failed as well ({e}); the display's watchdog retracts \
+                 the platform {} ms after the last command it accepted",
+                self.cfg.watchdog_ms
+            ),
+        }
+    }
+
     fn poll(&mut self) -> Result<State> {
         let mut buf = [0u8; REPORT_LEN];
         if self.transport.read(&mut buf)? {
@@ -189,18 +318,46 @@ impl<T: HidTransport> Device for FingertipDisplay<T> {
         self.dt = 1.0 / servo_rate_hz;
         self.targets = [0.0; 3];
         self.target = Vec3::ZERO;
-        self.send(CMD_ENABLE)?;
-        self.status = DeviceStatus::Running;
-        Ok(())
+        match self.start_sequence() {
+            Ok(()) => {
+                self.status = DeviceStatus::Running;
+                Ok(())
+            }
+            Err(e) => {
+                let off = self.motors_off();
+                let tail = self.off_tail(off);
+                Err(match e {
+                    Error::Faulted { device, reason } => {
+                        self.status = DeviceStatus::Faulted;
+                        Error::Faulted {
+                            device,
+                            reason: format!("{reason}; {tail}"),
+                        }
+                    }
+                    Error::Timeout(m) => Error::Timeout(format!("{m}; {tail}")),
+                    Error::Device { device, message } => Error::Device {
+                        device,
+                        message: format!("{message}; {tail}"),
+                    },
+                    other => other,
+                })
+            }
+        }
     }
 
     fn stop(&mut self) -> Result<()> {
-        self.targets = [0.0; 3];
-        self.target = Vec3::ZERO;
+        let was_running = self.status == DeviceStatus::Running;
         if self.status != DeviceStatus::Faulted {
             self.status = DeviceStatus::Idle;
         }
-        self.send(0)
+        if !was_running {
+            self.targets = [0.0; 3];
+            self.target = Vec3::ZERO;
+            return self.send(0);
+        }
+        // Confirmed off; if not, the firmware watchdog retracts once the host is silent.
+        let off = self.motors_off();
+        off.map_err(|e| self.step_err("stop", e))
     }
 
     fn status(&self) -> DeviceStatus {

@@ -1,19 +1,26 @@
 //! The simulated firmware of the fingertip display: the protocol's rules, the motors, the 3-cable
 //! platform, a finger pad and three force sensors. The driver's tests run against it.
 //!
-//! Rules it enforces (docs/fingertip-protocol.md): a report with a bad CRC is dropped and flagged; a
-//! command whose sequence number is not newer than the last accepted one is dropped and flagged; when
-//! no valid command arrives for the watchdog time the platform retracts; an emergency stop latches
-//! (platform retracted, motors off) until a command clears it with the motors disabled; targets beyond
-//! the travel or force limits are clamped and flagged.
+//! Rules it enforces (docs/fingertip-protocol.md, the protocol haptix defines): a report with a bad
+//! CRC is dropped and flagged; a command whose sequence number is not newer than the last accepted
+//! one is dropped and flagged (RFC 1982 serial-number arithmetic); the first accepted command arms
+//! the watchdog, and the motors are enabled only by a command that arrives while it is armed (an
+//! earlier enable is refused with fault 64); when no valid command arrives for the watchdog time
+//! the motors go off, the platform retracts and the watchdog disarms; an emergency stop latches
+//! (platform retracted, motors off) until a command clears it with the motors disabled; targets
+//! beyond the travel or force limits are clamped and flagged. Report ids and lengths follow USB
+//! HID 1.11 (6.2.2.7: a report id byte first, id 0 reserved; 7.2.1 Get_Report for features).
+//!
+//! [`SimTransport`] can fail or lose the n-th output report ([`WriteFault`]) and stop sending
+//! input reports, for the tests of the driver's start sequence.
 
 use haptix::{Result, Vec3};
 
 use crate::kinematics::{Geometry, Pose};
 use crate::protocol::{
     self, CMD_CLEAR_ESTOP, CMD_ENABLE, CMD_ESTOP, Command, FAULT_BAD_CRC, FAULT_BAD_SEQUENCE,
-    FAULT_ESTOP, FAULT_OVER_FORCE, FAULT_OVER_TRAVEL, FAULT_WATCHDOG, ID_INFO, ID_LIMITS, Info,
-    Limits, REPORT_LEN, State,
+    FAULT_ENABLE_REFUSED, FAULT_ESTOP, FAULT_OVER_FORCE, FAULT_OVER_TRAVEL, FAULT_WATCHDOG,
+    ID_INFO, ID_LIMITS, Info, Limits, REPORT_LEN, STATUS_MOTORS_ON, STATUS_WATCHDOG_ARMED, State,
 };
 use crate::transport::HidTransport;
 
@@ -65,6 +72,10 @@ pub struct SimFirmware {
     pose: Pose,
     watchdog: f64,
     state_seq: u16,
+    armed: bool,
+    refuse_arm: bool,
+    accepted: Vec<(u16, u8, u16)>,
+    enable_before_armed: u32,
 }
 
 impl SimFirmware {
@@ -83,7 +94,43 @@ impl SimFirmware {
             pose: Pose::default(),
             watchdog: f64::from(cfg.default_watchdog_ms) * 1e-3,
             state_seq: 0,
+            armed: false,
+            refuse_arm: false,
+            accepted: Vec::new(),
+            enable_before_armed: 0,
         }
+    }
+
+    /// Whether the motors are enabled (following the targets).
+    pub fn motors_on(&self) -> bool {
+        self.enabled
+    }
+
+    /// Whether the watchdog is armed.
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// Every command accepted so far: sequence number, flags, watchdog field (ms).
+    pub fn accepted(&self) -> &[(u16, u8, u16)] {
+        &self.accepted
+    }
+
+    /// Commands that asked to enable the motors while the watchdog was not armed (refused).
+    pub fn enable_before_armed(&self) -> u32 {
+        self.enable_before_armed
+    }
+
+    /// A broken firmware for tests: its watchdog never arms (so it never enables the motors).
+    pub fn set_refuse_arm(&mut self, refuse: bool) {
+        self.refuse_arm = refuse;
+    }
+
+    /// Latches the emergency stop as the device's own button would.
+    pub fn latch_estop(&mut self) {
+        self.estop = true;
+        self.enabled = false;
+        self.faults |= FAULT_ESTOP;
     }
 
     /// Device time (s).
@@ -119,11 +166,16 @@ impl SimFirmware {
         }
         self.last_seq = Some(cmd.seq);
         self.last_command_time = self.time;
+        self.accepted.push((cmd.seq, cmd.flags, cmd.watchdog_ms));
         self.faults &= !(FAULT_BAD_CRC
             | FAULT_BAD_SEQUENCE
             | FAULT_WATCHDOG
             | FAULT_OVER_FORCE
-            | FAULT_OVER_TRAVEL);
+            | FAULT_OVER_TRAVEL
+            | FAULT_ENABLE_REFUSED);
+        // The watchdog arms with this command; only a later one may enable the motors.
+        let was_armed = self.armed;
+        self.armed = !self.refuse_arm;
         self.watchdog = f64::from(if cmd.watchdog_ms == 0 {
             self.cfg.default_watchdog_ms
         } else {
@@ -135,7 +187,12 @@ impl SimFirmware {
         if cmd.flags & CMD_CLEAR_ESTOP != 0 && cmd.flags & CMD_ENABLE == 0 {
             self.estop = false;
         }
-        self.enabled = cmd.flags & CMD_ENABLE != 0 && !self.estop;
+        let enable = cmd.flags & CMD_ENABLE != 0;
+        if enable && !was_armed {
+            self.faults |= FAULT_ENABLE_REFUSED;
+            self.enable_before_armed += 1;
+        }
+        self.enabled = enable && was_armed && !self.estop;
         let max = self.cfg.max_motor;
         if cmd.targets.iter().any(|v| f64::from(*v).abs() > max) {
             self.faults |= FAULT_OVER_TRAVEL;
@@ -157,9 +214,10 @@ impl SimFirmware {
     /// Advances the firmware by `dt` seconds.
     pub fn advance(&mut self, dt: f64) {
         self.time += dt;
-        if self.time - self.last_command_time > self.watchdog && self.last_seq.is_some() {
+        if self.armed && self.time - self.last_command_time > self.watchdog {
             self.faults |= FAULT_WATCHDOG;
             self.enabled = false;
+            self.armed = false;
         }
         if self.estop {
             self.faults |= FAULT_ESTOP;
@@ -189,6 +247,13 @@ impl SimFirmware {
             faults: self.faults,
             motors: self.motors.map(|m| m as f32),
             forces: [f, f, f],
+            watchdog_ms: if self.armed {
+                (self.watchdog * 1e3).round() as u16
+            } else {
+                0
+            },
+            status: if self.enabled { STATUS_MOTORS_ON } else { 0 }
+                | if self.armed { STATUS_WATCHDOG_ARMED } else { 0 },
         }
     }
 
@@ -224,6 +289,23 @@ pub struct SimTransport {
     pub period: f64,
     /// Flip a bit in the next output report on its way (a corrupted transfer), for tests.
     pub corrupt_next_write: bool,
+    /// Output reports written so far.
+    pub writes: usize,
+    /// The output report with this 0-based number (counted by `writes`) fails, for tests.
+    pub fail_write: Option<(usize, WriteFault)>,
+    /// No input report arrives (a firmware that does not answer), for tests.
+    pub silent: bool,
+}
+
+/// How an injected output report failure looks to the host.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WriteFault {
+    /// The write returns an I/O error; the report does not arrive.
+    Error,
+    /// The write succeeds but the report is lost on the way.
+    Lost,
+    /// The report arrives, but from then on no input report does (`silent` is set).
+    Unacknowledged,
 }
 
 impl SimTransport {
@@ -233,12 +315,28 @@ impl SimTransport {
             firmware: SimFirmware::new(cfg),
             period,
             corrupt_next_write: false,
+            writes: 0,
+            fail_write: None,
+            silent: false,
         }
     }
 }
 
 impl HidTransport for SimTransport {
     fn write(&mut self, report: &[u8; REPORT_LEN]) -> Result<()> {
+        let n = self.writes;
+        self.writes += 1;
+        match self.fail_write {
+            Some((at, WriteFault::Error)) if at == n => {
+                return Err(haptix::Error::Io(std::io::Error::new(
+                    std::io::ErrorKind::BrokenPipe,
+                    format!("simulated failure of output report {n}"),
+                )));
+            }
+            Some((at, WriteFault::Lost)) if at == n => return Ok(()),
+            Some((at, WriteFault::Unacknowledged)) if at == n => self.silent = true,
+            _ => {}
+        }
         let mut r = *report;
         if std::mem::take(&mut self.corrupt_next_write) {
             r[5] ^= 0x01;
@@ -249,6 +347,9 @@ impl HidTransport for SimTransport {
 
     fn read(&mut self, buf: &mut [u8; REPORT_LEN]) -> Result<bool> {
         self.firmware.advance(self.period);
+        if self.silent {
+            return Ok(false);
+        }
         *buf = self.firmware.state().encode();
         Ok(true)
     }

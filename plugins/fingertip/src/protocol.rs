@@ -3,7 +3,8 @@
 //! Every report is 64 bytes, little-endian: byte 0 the report id, bytes 1-2 a sequence number, then
 //! the payload, and bytes 62-63 a CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF; `CRC_16_IBM_3740`)
 //! over bytes 0-61. Output report 1 "command" (host to device), input report 2 "state" (device to
-//! host), feature report 3 "limits", feature report 4 "info".
+//! host), feature report 3 "limits", feature report 4 "info". Report id 0 is not used: USB HID 1.11
+//! (6.2.2.7, Report ID) reserves it, and with report ids every report starts with its id byte.
 
 use haptix::{Error, Result};
 
@@ -37,6 +38,13 @@ pub const FAULT_OVER_TRAVEL: u16 = 8;
 pub const FAULT_BAD_CRC: u16 = 16;
 /// Fault bit: the last command had an old or repeated sequence number and was dropped.
 pub const FAULT_BAD_SEQUENCE: u16 = 32;
+/// Fault bit: a command asked to enable the motors before the watchdog was armed; refused.
+pub const FAULT_ENABLE_REFUSED: u16 = 64;
+
+/// State status bit: the motors are enabled (they follow the targets).
+pub const STATUS_MOTORS_ON: u8 = 1;
+/// State status bit: the watchdog is armed (a command was accepted and it has not expired).
+pub const STATUS_WATCHDOG_ARMED: u8 = 2;
 
 const CRC: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
 
@@ -136,10 +144,15 @@ pub struct State {
     pub motors: [f32; 3],
     /// The three force sensors near the platform vertices (N, along the platform normal).
     pub forces: [f32; 3],
+    /// The watchdog time in force (ms), 0 while it is not armed.
+    pub watchdog_ms: u16,
+    /// `STATUS_*` bits.
+    pub status: u8,
 }
 
 impl State {
-    /// Bytes: 0 id, 1-2 seq, 3-4 ack, 5-8 time us, 9-10 faults, 11-22 motors, 23-34 forces, 62-63 CRC.
+    /// Bytes: 0 id, 1-2 seq, 3-4 ack, 5-8 time us, 9-10 faults, 11-22 motors, 23-34 forces,
+    /// 35-36 watchdog ms in force, 37 status, 62-63 CRC.
     pub fn encode(&self) -> [u8; REPORT_LEN] {
         let mut r = [0u8; REPORT_LEN];
         r[0] = ID_STATE;
@@ -151,6 +164,8 @@ impl State {
             r[11 + 4 * i..15 + 4 * i].copy_from_slice(&self.motors[i].to_le_bytes());
             r[23 + 4 * i..27 + 4 * i].copy_from_slice(&self.forces[i].to_le_bytes());
         }
+        r[35..37].copy_from_slice(&self.watchdog_ms.to_le_bytes());
+        r[37] = self.status;
         seal(r)
     }
 
@@ -164,6 +179,8 @@ impl State {
             faults: u16::from_le_bytes([r[9], r[10]]),
             motors: [f32_at(r, 11), f32_at(r, 15), f32_at(r, 19)],
             forces: [f32_at(r, 23), f32_at(r, 27), f32_at(r, 31)],
+            watchdog_ms: u16::from_le_bytes([r[35], r[36]]),
+            status: r[37],
         })
     }
 }
@@ -260,6 +277,8 @@ mod tests {
             faults: FAULT_ESTOP,
             motors: [1.0, 2.0, 3.0],
             forces: [0.1, 0.2, 0.3],
+            watchdog_ms: 50,
+            status: STATUS_MOTORS_ON | STATUS_WATCHDOG_ARMED,
         };
         assert_eq!(State::decode(&s.encode()).unwrap(), s);
         assert!(

@@ -18,6 +18,24 @@ pub trait HidTransport: Send {
     fn get_feature(&mut self, id: u8, buf: &mut [u8; REPORT_LEN]) -> Result<()>;
 }
 
+/// A transport shared with someone else (a test that keeps the simulated firmware after the
+/// driver is gone): each call locks it.
+impl<T: HidTransport> HidTransport for std::sync::Arc<std::sync::Mutex<T>> {
+    fn write(&mut self, report: &[u8; REPORT_LEN]) -> Result<()> {
+        self.lock().unwrap_or_else(|e| e.into_inner()).write(report)
+    }
+
+    fn read(&mut self, buf: &mut [u8; REPORT_LEN]) -> Result<bool> {
+        self.lock().unwrap_or_else(|e| e.into_inner()).read(buf)
+    }
+
+    fn get_feature(&mut self, id: u8, buf: &mut [u8; REPORT_LEN]) -> Result<()> {
+        self.lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get_feature(id, buf)
+    }
+}
+
 /// The display's USB ids: pid.codes' open-source vendor id and the product id haptix uses.
 pub const USB_VID: u16 = 0x1209;
 /// See [`USB_VID`].
