@@ -3,10 +3,12 @@
 //! Signatures and values follow Force Dimension's `dhdc.h` of DHD SDK 3.x (read as published in
 //! public repositories that vendor it, e.g. the 3.7 header: every device call takes a trailing
 //! `char ID`, -1 = the current device; `int` returns are 0 on success, -1 on error with the code in
-//! `dhdErrorGetLast()` and a message in `dhdErrorGetLastStr()`, and the positive non-errors
-//! `DHD_TIMEGUARD = 1` and `DHD_MOTOR_SATURATED = 2`), and on the SDK's documentation of
-//! `dhdSetWatchdog` (period in multiples of 125 us, added in 3.3.2) and `dhdSetMaxForce` (a limit in N,
-//! newer releases only: optional here). No vendor code is used.
+//! `dhdErrorGetLast()` and a message in `dhdErrorGetLastStr()`, both for the calling thread; the
+//! positive non-errors `DHD_TIMEGUARD = 1` and `DHD_MOTOR_SATURATED = 2`; `dhdSetWatchdog` under the
+//! header's "expert SDK" heading, "added in release 3.3.2"), and on the SDK's documentation of
+//! `dhdSetWatchdog` (period in multiples of 125 us; 0 disables it), of expert mode (expert calls "must
+//! be enabled via" `dhdEnableExpertMode`) and of `dhdSetMaxForce` (a limit in N, newer releases only:
+//! optional here). No vendor code is used.
 
 use std::ffi::{CStr, c_char, c_double, c_int, c_uchar, c_uint, c_ushort};
 use std::path::Path;
@@ -43,8 +45,12 @@ pub const DHD_TIMEGUARD: c_int = 1;
 pub const DHD_MOTOR_SATURATED: c_int = 2;
 /// Room for the status array (`DHD_MAX_STATUS` is 16 in SDK 3.7; later releases may add entries).
 pub const STATUS_LEN: usize = 32;
+/// `DHD_STATUS_CONNECTED`: the device is connected.
+pub const DHD_STATUS_CONNECTED: usize = 1;
 /// `DHD_STATUS_FORCE`: forces are on.
 pub const DHD_STATUS_FORCE: usize = 5;
+/// `DHD_STATUS_BRAKE`: BRAKE mode (forces off, electromagnetic brakes on).
+pub const DHD_STATUS_BRAKE: usize = 6;
 /// `DHD_STATUS_FORCEOFFCAUSE`: why forces went off (`DHD_FORCEOFF_*`).
 pub const DHD_STATUS_FORCEOFFCAUSE: usize = 14;
 /// `DHD_FORCEOFF_NONE` .. `DHD_FORCEOFF_DEADMAN`.
@@ -61,6 +67,11 @@ pub const DHD_FORCEOFF_SOFTWARE: c_int = 4;
 pub const DHD_FORCEOFF_USBDISCN: c_int = 5;
 /// The dead-man switch was released.
 pub const DHD_FORCEOFF_DEADMAN: c_int = 6;
+/// `DHD_ERROR_COM` (`enum dhd_errors`): communication error between the host and the device.
+pub const DHD_ERROR_COM: c_int = 2;
+/// `DHD_ERROR_EXPERT_MODE_DISABLED` (`enum dhd_errors`, the tenth enumerator): an expert-SDK call
+/// without `dhdEnableExpertMode`.
+pub const DHD_ERROR_EXPERT_MODE_DISABLED: c_int = 9;
 /// The default device id (`char ID = -1`).
 pub const DEFAULT_ID: c_char = -1i8 as c_char;
 /// The watchdog's unit (s).
@@ -83,6 +94,21 @@ pub fn force_off_cause(cause: c_int) -> String {
     }
 }
 
+/// A DHD error as read from `dhdErrorGetLast` / `dhdErrorGetLastStr`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct DhdError {
+    /// The `enum dhd_errors` code.
+    pub(crate) code: c_int,
+    /// The library's message for it.
+    pub(crate) message: String,
+}
+
+impl std::fmt::Display for DhdError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} (DHD error {})", self.message, self.code)
+    }
+}
+
 type Triple = unsafe extern "C" fn(*mut c_double, *mut c_double, *mut c_double, c_char) -> c_int;
 
 /// The resolved DHD symbols, kept with the library that owns them.
@@ -101,6 +127,8 @@ pub(crate) struct Dhd {
     set_gravity_compensation: unsafe extern "C" fn(c_int, c_char) -> c_int,
     set_max_force: Option<unsafe extern "C" fn(c_double, c_char) -> c_int>,
     set_watchdog: Option<unsafe extern "C" fn(c_uchar, c_char) -> c_int>,
+    enable_expert_mode: Option<unsafe extern "C" fn() -> c_int>,
+    disable_expert_mode: Option<unsafe extern "C" fn() -> c_int>,
     get_position: Triple,
     get_linear_velocity: Triple,
     set_force: unsafe extern "C" fn(c_double, c_double, c_double, c_char) -> c_int,
@@ -172,6 +200,8 @@ impl Dhd {
             set_gravity_compensation: sym!("dhdSetGravityCompensation"),
             set_max_force: optional!("dhdSetMaxForce"),
             set_watchdog: optional!("dhdSetWatchdog"),
+            enable_expert_mode: optional!("dhdEnableExpertMode"),
+            disable_expert_mode: optional!("dhdDisableExpertMode"),
             get_position: sym!("dhdGetPosition"),
             get_linear_velocity: sym!("dhdGetLinearVelocity"),
             set_force: sym!("dhdSetForce"),
@@ -189,8 +219,14 @@ impl Dhd {
         &self.path
     }
 
-    /// The last error: `"<message> (DHD error <code>)"`. Allocates: error paths only.
-    pub(crate) fn last_error(&self) -> String {
+    /// Identifies this loaded library (the same file loaded twice is one library, one device state).
+    pub(crate) fn instance(&self) -> usize {
+        self.get_device_count as usize
+    }
+
+    /// This thread's last error, to be read right after the failing call (a later successful call
+    /// resets it). Allocates: error paths only.
+    pub(crate) fn last_error(&self) -> DhdError {
         // SAFETY: resolved with the dhdc.h signature `int dhdErrorGetLast()`.
         let code = unsafe { (self.error_get_last)() };
         // SAFETY: resolved with the dhdc.h signature `const char* dhdErrorGetLastStr()`; it returns a
@@ -202,7 +238,7 @@ impl Dhd {
             // SAFETY: non-NULL and NUL-terminated by the DHD API's contract; copied at once.
             unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
         };
-        format!("{msg} (DHD error {code})")
+        DhdError { code, message: msg }
     }
 
     pub(crate) fn device_count(&self) -> c_int {
@@ -269,10 +305,27 @@ impl Dhd {
         self.set_max_force.map(|f| unsafe { f(newtons, id) })
     }
 
-    /// `dhdSetWatchdog` when the library has it.
+    /// Whether the library has the firmware watchdog (`dhdSetWatchdog`, SDK 3.3.2 and later).
+    pub(crate) fn has_watchdog(&self) -> bool {
+        self.set_watchdog.is_some()
+    }
+
+    /// `dhdSetWatchdog` when the library has it (an expert-SDK call: see [`Dhd::enable_expert_mode`]).
     pub(crate) fn set_watchdog(&self, units: u8, id: c_char) -> Option<c_int> {
         // SAFETY: `int dhdSetWatchdog(unsigned char val, char ID)`.
         self.set_watchdog.map(|f| unsafe { f(units, id) })
+    }
+
+    /// `dhdEnableExpertMode` when the library has it.
+    pub(crate) fn enable_expert_mode(&self) -> Option<c_int> {
+        // SAFETY: `int dhdEnableExpertMode()`.
+        self.enable_expert_mode.map(|f| unsafe { f() })
+    }
+
+    /// `dhdDisableExpertMode` when the library has it.
+    pub(crate) fn disable_expert_mode(&self) -> Option<c_int> {
+        // SAFETY: `int dhdDisableExpertMode()`.
+        self.disable_expert_mode.map(|f| unsafe { f() })
     }
 
     pub(crate) fn position(&self, id: c_char) -> (c_int, [f64; 3]) {

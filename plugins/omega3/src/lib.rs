@@ -17,7 +17,10 @@
 //! max_velocity = 1.0            # m/s, for the safety layer
 //! watchdog_ms = 10.0            # firmware watchdog, 0.125 ms steps, 0 < t <= 31.875
 //! gravity_compensation = true
+//! require_watchdog = true       # refuse to enable forces on an SDK without dhdSetWatchdog
 //! ```
+//!
+//! Device ids are `default` (the first free device) or a serial number (`11001`, also `SN 11001`).
 
 use std::ffi::{CStr, c_char};
 use std::path::{Path, PathBuf};
@@ -45,6 +48,9 @@ pub struct Omega3Config {
     pub watchdog_ms: f64,
     /// DHD's gravity compensation, added to every `dhdSetForce`. Default on.
     pub gravity_compensation: bool,
+    /// Refuse to start on a DHD library without `dhdSetWatchdog` (SDKs before 3.3.2), where nothing
+    /// would switch forces off if this program died. Default on.
+    pub require_watchdog: bool,
 }
 
 impl Default for Omega3Config {
@@ -55,6 +61,50 @@ impl Default for Omega3Config {
             max_velocity: 1.0,
             watchdog_ms: 10.0,
             gravity_compensation: true,
+            require_watchdog: true,
+        }
+    }
+}
+
+/// Which device an id names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum DeviceId {
+    /// The first device not yet open (`dhdOpen`).
+    Default,
+    /// The device with this serial number.
+    Serial(u16),
+}
+
+impl DeviceId {
+    /// `""`, `default` (any case): the first device; `11001`, `SN 11001`, `sn:11001`: a serial
+    /// number. Anything else is refused with the accepted forms.
+    pub(crate) fn parse(id: &str) -> Result<DeviceId> {
+        let t = id.trim();
+        if t.is_empty() || t.eq_ignore_ascii_case("default") {
+            return Ok(DeviceId::Default);
+        }
+        let digits = match t.get(..2) {
+            Some(p) if p.eq_ignore_ascii_case("sn") => t[2..].trim_start_matches([' ', ':', '#']),
+            _ => t,
+        };
+        if !digits.is_empty()
+            && digits.bytes().all(|b| b.is_ascii_digit())
+            && let Ok(serial) = digits.parse::<u16>()
+        {
+            return Ok(DeviceId::Serial(serial));
+        }
+        Err(Error::NotFound(format!(
+            "omega3: no device `{id}`: an omega.3 id is `default` (the first device) or its serial \
+             number, e.g. `11001` (enumerate lists them)"
+        )))
+    }
+}
+
+impl std::fmt::Display for DeviceId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DeviceId::Default => f.write_str("default"),
+            DeviceId::Serial(s) => write!(f, "{s}"),
         }
     }
 }
@@ -107,12 +157,25 @@ impl Omega3Config {
 #[derive(Debug, Default, Clone, Copy)]
 pub struct Omega3Plugin;
 
-/// Lists the omega.3 devices of a loaded DHD library: each is opened, read (system type, serial) and
-/// closed again. Ids are serial numbers.
+/// Lists the omega.3 devices of a loaded DHD library. Ids are serial numbers.
+///
+/// DHD counts devices without opening them (`dhdGetDeviceCount`) but reads a serial number only
+/// from an open device, so each device is opened, read (system type, serial) and closed again;
+/// except the devices this process already has open, which are never touched: they are listed from
+/// the open handle. Devices another program has open cannot be opened and are not listed.
 fn enumerate_with(library: Option<&Path>) -> Result<Vec<DeviceDescriptor>> {
     let dhd = dhd::Dhd::load(library)?;
+    let ours = device::open_in_this_process(dhd.instance());
     let mut out = Vec::new();
     for i in 0..dhd.device_count().max(0) {
+        if let Some((_, sn)) = ours.iter().find(|(id, _)| device::signed(*id) == i) {
+            out.push(DeviceDescriptor {
+                id: sn.clone(),
+                name: format!("Force Dimension omega.3 (SN {sn})"),
+                roles: Roles::MASTER,
+            });
+            continue;
+        }
         let r = dhd.open_id(i as c_char);
         if r < 0 {
             continue;
