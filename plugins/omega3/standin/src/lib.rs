@@ -249,8 +249,8 @@ struct State {
 thread_local! {
     /// Rule: the last error is per thread: `dhdErrorGetLast` "returns the last error code
     /// encountered in the running thread", and DHD "uses a thread-safe global ... to store the last
-    /// error that occurred in each running thread" (SDK doc, "Error Management"; DHD 3.2's dhdc.h
-    /// declares it as `dhdErrnoLocation`, "dhd_errno thread-safe global").
+    /// error that occurred in each running thread" (SDK doc, "Error Management"; older dhdc.h
+    /// releases declare it as `dhdErrnoLocation`, "dhd_errno thread-safe global").
     static ERRNO: Cell<c_int> = const { Cell::new(DHD_NO_ERROR) };
 }
 
