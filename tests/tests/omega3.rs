@@ -702,6 +702,15 @@ fn injected_faults_become_clear_errors_and_zero_force() {
         let (on, applied, _) = dhd.probe();
         assert!(!on, "{fault}");
         assert_eq!(applied, Vec3::ZERO, "{fault}");
+        // Stop: only a device that does not answer makes it fail, saying what switches forces off.
+        match dev.stop() {
+            Err(e) if fault == INJECT_COMM => assert!(
+                e.to_string()
+                    .contains("its firmware watchdog switches forces off within 2 ms"),
+                "{e}"
+            ),
+            r => assert!(r.is_ok() && fault != INJECT_COMM, "{fault}: {r:?}"),
+        }
     }
 }
 
@@ -1123,7 +1132,22 @@ fn rule_messages_carry_one_prefix() {
         .to_string();
     assert_eq!(again.matches("omega3:").count(), 1, "{again}");
     assert!(again.contains("force button"), "{again}");
-    // Through the plugin file: the plugin's own text appears once.
+    // Through the plugin file, where the host adds its own "device <id> is faulted: ": once still.
+    let dhd = Dhd::new();
+    dhd.lockstep(1e-3);
+    let mut dev = plugin().open("default", &dhd.config("")).unwrap();
+    dev.start(1000.0).unwrap();
+    let m = haptix::device::master_of(dev.as_mut()).unwrap();
+    m.exchange(None).unwrap();
+    dhd.inject(INJECT_UNPLUG);
+    let msg = m.exchange(None).unwrap_err().to_string();
+    assert_eq!(msg.matches("is faulted").count(), 1, "{msg}");
+    assert_eq!(msg.matches("omega3:").count(), 1, "{msg}");
+    assert!(
+        msg.starts_with("device 11000 is faulted: omega3: the USB cable was disconnected"),
+        "{msg}"
+    );
+    // A start failure through the plugin file: the plugin's own text appears once.
     let dhd = Dhd::new();
     dhd.lockstep(1e-3);
     dhd.fail_call("dhdSetGravityCompensation", DHD_ERROR_TIMEOUT);
@@ -1181,6 +1205,11 @@ fn listing_never_touches_a_device_this_process_has_open() {
         ["11000", "11001"],
         "the open one is listed from its handle"
     );
+    assert_eq!(
+        list[0].name,
+        "Force Dimension omega.3 (SN 11000, open in this process)"
+    );
+    assert_eq!(list[1].name, "Force Dimension omega.3 (SN 11001)");
     let log = dhd.log();
     assert!(
         log.iter()

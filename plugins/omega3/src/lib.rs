@@ -171,7 +171,7 @@ fn enumerate_with(library: Option<&Path>) -> Result<Vec<DeviceDescriptor>> {
         if let Some((_, sn)) = ours.iter().find(|(id, _)| device::signed(*id) == i) {
             out.push(DeviceDescriptor {
                 id: sn.clone(),
-                name: format!("Force Dimension omega.3 (SN {sn})"),
+                name: format!("Force Dimension omega.3 (SN {sn}, open in this process)"),
                 roles: Roles::MASTER,
             });
             continue;
