@@ -102,6 +102,24 @@ impl ErrorKind {
         )
     }
 
+    /// `message` without a leading `"<description>: "` of this kind: the message of an error that
+    /// crossed the ABI often starts with it already, and the host's error adds it again.
+    pub(crate) fn strip_description(self, message: &str) -> &str {
+        // The description, or the short prefix of the matching `Error` variant's text.
+        let short = match self {
+            ErrorKind::InvalidArgument => "invalid argument",
+            ErrorKind::NotFound => "not found",
+            ErrorKind::Unsupported => "unsupported",
+            ErrorKind::Config => "configuration",
+            ErrorKind::Timeout => "timeout",
+            _ => self.describe(),
+        };
+        [self.describe(), short]
+            .iter()
+            .find_map(|p| message.strip_prefix(p).and_then(|m| m.strip_prefix(": ")))
+            .unwrap_or(message)
+    }
+
     /// A short fixed description, the text of `haptix_status_describe`.
     pub fn describe(self) -> &'static str {
         match self {
@@ -264,6 +282,20 @@ mod tests {
         for unknown in [1, 4242, 7000, 7015, 7098, 7100, 0xdead_beef] {
             assert!(!ErrorKind::is_abi_status(unknown), "{unknown}");
         }
+    }
+
+    #[test]
+    fn a_repeated_prefix_is_stripped_once() {
+        let k = ErrorKind::Config;
+        assert_eq!(
+            k.strip_description("configuration: omega3: bad"),
+            "omega3: bad"
+        );
+        assert_eq!(
+            k.strip_description("the configuration was rejected: x"),
+            "x"
+        );
+        assert_eq!(k.strip_description("omega3: bad"), "omega3: bad");
     }
 
     #[test]

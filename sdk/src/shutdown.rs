@@ -73,7 +73,7 @@ pub fn requested() -> bool {
 
 /// The signal that started the shutdown, if one did.
 pub fn signal() -> Option<i32> {
-    match SIGNAL.load(Ordering::Relaxed) {
+    match SIGNAL.load(Ordering::Acquire) {
         0 => None,
         s => Some(s),
     }
@@ -337,6 +337,9 @@ fn live_slots() -> Vec<Arc<Slot>> {
 
 /// Closes every registered device still open (or, with `only`, those last driven by that thread).
 fn close_all(what: &str, only: Option<u64>) -> ShutdownReport {
+    // Pairs with the Release stores of `request` (after `SIGNAL`): a loop that saw the request with
+    // its relaxed load sees the signal too, and so does whoever joins it.
+    std::sync::atomic::fence(Ordering::Acquire);
     let why = reason_prefix(what);
     let mut report = ShutdownReport::default();
     for slot in live_slots() {

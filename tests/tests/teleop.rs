@@ -136,3 +136,116 @@ fn bad_arguments_fail_with_a_clear_message() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.key"));
 }
+
+#[path = "../src/cbuild.rs"]
+mod cbuild;
+
+fn key_file(dir: &std::path::Path) -> std::path::PathBuf {
+    let key = dir.join("k.key");
+    let st = Command::new(example_binary("teleop"))
+        .args(["keygen", "--out"])
+        .arg(&key)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    key
+}
+
+/// `teleop master` with `args` and `envs` for a short run; its exit status and stderr.
+fn master(
+    key: &std::path::Path,
+    args: &[&str],
+    envs: &[(&str, &std::path::Path)],
+) -> (std::process::ExitStatus, String) {
+    let mut cmd = Command::new(example_binary("teleop"));
+    cmd.args(["master", "--listen", "127.0.0.1:0", "--no-realtime"])
+        .args(["--status-every", "0.1", "--key-file"])
+        .arg(key)
+        .args(args)
+        .env_remove("HAPTIX_PLUGIN_PATH");
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().unwrap();
+    (
+        out.status,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn hardware_plugins_open_their_default_device_without_device() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key_file(dir.path());
+    // Omega 3: the stand-in of an SDK without the firmware watchdog (so this VM's stalls cannot trip
+    // it: this run checks the device id, not the loop's timing), its calls logged to a file.
+    let dhd = dir.path().join("libdhd.so");
+    std::fs::copy(haptix_tests::built_library("haptix_standin_dhd_old"), &dhd).unwrap();
+    haptix_tests::built_library("haptix_omega3_plugin");
+    let log = dir.path().join("dhd.log");
+    let (st, err) = master(
+        &key,
+        &[
+            "--plugin",
+            "omega3",
+            "--duration",
+            "0.3",
+            "--config",
+            "require_watchdog = false",
+        ],
+        &[
+            ("HAPTIX_DHD_LIB", &dhd),
+            ("HAPTIX_STANDIN_DHD_LOG_FILE", &log),
+        ],
+    );
+    assert!(st.success(), "{st}: {err}");
+    assert!(err.contains("stopped, forces zeroed"), "{err}");
+    let calls = std::fs::read_to_string(&log).unwrap();
+    assert!(calls.lines().any(|l| l == "dhdOpen()"), "{calls}");
+    assert_eq!(calls.lines().last(), Some("dhdClose(0)"), "{calls}");
+    // Phantom Omni: the stand-in HD library.
+    let hd = dir.path().join("libHD.so");
+    std::fs::copy(haptix_tests::built_library("haptix_standin_hd"), &hd).unwrap();
+    haptix_tests::built_library("haptix_phantom_omni_plugin");
+    let (st, err) = master(
+        &key,
+        &[
+            "--plugin",
+            "phantom-omni",
+            "--duration",
+            "0.3",
+            "--config",
+            "watchdog_ms = 1000.0",
+        ],
+        &[("HAPTIX_HD_LIB", &hd)],
+    );
+    assert!(st.success(), "{st}: {err}");
+    assert!(!err.contains("`master`"), "{err}");
+}
+
+#[test]
+fn a_loop_that_ends_on_a_device_fault_exits_non_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = key_file(dir.path());
+    let probe = cbuild::probe_plugin(dir.path());
+    let started = std::time::Instant::now();
+    let (st, err) = master(
+        &key,
+        &[
+            "--plugin",
+            "probe",
+            "--config",
+            "bad_after = 50\nbad = \"nan_position\"",
+            "--duration",
+            "20",
+        ],
+        &[("HAPTIX_PLUGIN_PATH", &probe)],
+    );
+    assert_eq!(st.code(), Some(1), "{err}");
+    assert!(
+        started.elapsed().as_secs_f64() < 10.0,
+        "ended by the fault, not the duration"
+    );
+    assert!(err.contains("the loop ended on a device fault"), "{err}");
+    assert!(err.contains("position = (0, 0, NaN)"), "{err}");
+}

@@ -35,7 +35,8 @@ struct PluginListing {
     /// "built-in" or the file path.
     source: String,
     devices: Vec<DeviceListing>,
-    /// Set when the plugin could not enumerate its devices.
+    /// Set when the plugin could not enumerate its devices (`cannot enumerate: ...`) or found none
+    /// (`no device found: ...`, with the reason).
     error: Option<String>,
 }
 
@@ -97,6 +98,17 @@ fn info_listing(info: &DeviceInfo) -> InfoListing {
     }
 }
 
+/// Why a plugin that enumerated fine listed no device: the error of opening its `default` device
+/// (hardware plugins open their first device by that id), or that it lists none.
+fn no_device(p: &dyn haptix::plugin::Plugin) -> String {
+    match p.open("default", "") {
+        Err(e) => format!("no device found: {e}"),
+        Ok(_) => {
+            "no device found: the plugin lists none (its `default` device opens, though)".into()
+        }
+    }
+}
+
 fn listing(registry: &Registry) -> Listing {
     let plugins = registry
         .plugins()
@@ -108,6 +120,9 @@ fn listing(registry: &Registry) -> Listing {
                 PluginSource::File(path) => path.display().to_string(),
             };
             let (devices, error) = match p.enumerate() {
+                // Say why: opening the plugin's default device gives its own reason (no library
+                // device answered, no USB device, permissions, ...).
+                Ok(list) if list.is_empty() => (Vec::new(), Some(no_device(p.as_ref()))),
                 Ok(list) => (
                     list.into_iter()
                         .map(|d| {
@@ -126,7 +141,7 @@ fn listing(registry: &Registry) -> Listing {
                         .collect(),
                     None,
                 ),
-                Err(e) => (Vec::new(), Some(e.to_string())),
+                Err(e) => (Vec::new(), Some(format!("cannot enumerate: {e}"))),
             };
             PluginListing {
                 name: p.name().to_owned(),
@@ -167,7 +182,7 @@ fn table(l: &Listing) -> String {
         let _ = writeln!(o);
         let _ = writeln!(o, "plugin {} {} ({})", p.name, p.version, p.source);
         if let Some(e) = &p.error {
-            let _ = writeln!(o, "  cannot enumerate: {e}");
+            let _ = writeln!(o, "  {e}");
         }
         for d in &p.devices {
             let _ = writeln!(o, "  {:<18} {:<20} {}", d.id, d.roles.join("+"), d.name);

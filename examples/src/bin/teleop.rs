@@ -10,11 +10,14 @@
 //! and the master half of the pipeline; the slave side runs the slave device (by default a simulated
 //! tool that touches a wall 10 mm below its start) and the slave half. Each process prints a status
 //! line: tick rate, p99 period error, link round-trip time, messages lost and frames rejected, force.
-//! `--record FILE.csv` or `FILE.mcap` records every tick. Ctrl-C stops with forces zeroed.
+//! `--record FILE.csv` or `FILE.mcap` records every tick.
+//!
+//! Ending: `--duration` ends with forces zeroed and exit status 0. A signal (Ctrl-C, SIGTERM, SIGHUP,
+//! SIGQUIT) is handled by haptix's process guards (`haptix::shutdown`): the loop ends with forces
+//! zeroed, the devices are stopped and closed, and the process ends by that signal (130 for Ctrl-C,
+//! 143 for SIGTERM). A loop that ended on a device fault exits with status 1.
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -26,7 +29,7 @@ use haptix::render::{MasterHalf, SlaveHalf};
 use haptix::servo::{
     MasterSide, MasterSideConfig, Realtime, ServoConfig, ServoLoop, SlaveSide, SlaveSideConfig,
 };
-use haptix::{Device, FrameMap};
+use haptix::{Device, Error, ErrorKind, FrameMap};
 
 const MASTER_DEFAULT: &str = r#"
 [master]
@@ -87,7 +90,7 @@ struct Common {
     /// Servo rate (Hz).
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
-    /// Stop after this many seconds (0: run until Ctrl-C).
+    /// Stop after this many seconds (0: run until a signal, e.g. Ctrl-C).
     #[arg(long, default_value_t = 0.0)]
     duration: f64,
     /// Record every tick to this file (.csv or .mcap).
@@ -96,7 +99,8 @@ struct Common {
     /// Plugin that provides the device.
     #[arg(long, default_value = "sim")]
     plugin: String,
-    /// Device id within the plugin (default: `master` or `slave`).
+    /// Device id within the plugin (default: `master` or `slave` when the plugin has a device of that
+    /// id, as the sim does; else `default`, a hardware plugin's first device).
     #[arg(long)]
     device: Option<String>,
     /// Device configuration (TOML); the default drives the simulated devices.
@@ -178,11 +182,23 @@ fn halves(
     })
 }
 
+/// The device to open without `--device`: the sim names its devices by role; hardware plugins
+/// (omega3, phantom-omni) open their first device as `default`.
+fn default_device_id(registry: &Registry, plugin: &str, role: &str) -> String {
+    match registry.find(plugin).map(|e| e.plugin.enumerate()) {
+        Some(Ok(list)) if list.iter().any(|d| d.id == role) => role.to_owned(),
+        _ => "default".to_owned(),
+    }
+}
+
 fn open_device(c: &Common, role: &str, default_config: &str) -> haptix::Result<Box<dyn Device>> {
     let mut registry = Registry::new();
     registry.register_builtin(haptix_sim::SimPlugin);
     registry.discover();
-    let id = c.device.clone().unwrap_or_else(|| role.to_owned());
+    let id = c
+        .device
+        .clone()
+        .unwrap_or_else(|| default_device_id(&registry, &c.plugin, role));
     let config = c.config.clone().unwrap_or_else(|| {
         if c.plugin == "sim" {
             default_config.to_owned()
@@ -200,12 +216,11 @@ fn run(
     common: &Common,
     udp: UdpRole,
     bind: std::net::SocketAddr,
-) -> haptix::Result<()> {
+) -> haptix::Result<Option<String>> {
     let key = load_key_file(&common.key_file)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
-        .map_err(|e| haptix::Error::invalid(format!("cannot install the Ctrl-C handler: {e}")))?;
+    // Signals are haptix's process guards' (installed now, before any device opens): they end the
+    // loop with forces zeroed, close the devices and end the process by the signal.
+    haptix::shutdown::install_guards()?;
     let link = UdpLink::new(udp, bind, key)?;
     eprintln!(
         "teleop {role}: {} on {}",
@@ -235,8 +250,15 @@ fn run(
     let map = FrameMap::IDENTITY;
     let started = Instant::now();
     let running = |t: &Instant| {
-        !stop.load(Ordering::Relaxed)
+        !haptix::shutdown::requested()
             && (common.duration <= 0.0 || t.elapsed().as_secs_f64() < common.duration)
+    };
+    // Waits one status interval, returning early when the loop should end.
+    let wait = |finished: &dyn Fn() -> bool| {
+        let until = Instant::now() + Duration::from_secs_f64(common.status_every.max(0.01));
+        while Instant::now() < until && running(&started) && !finished() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
     };
     let print = |stats: &haptix::servo::LoopSummary, status: &haptix::servo::SideStatus| {
         let (sent, received, lost, rejected) = status.link();
@@ -251,6 +273,7 @@ fn run(
             f.length()
         );
     };
+    let fault;
     match role {
         "master" => {
             let dev = open_device(common, "master", MASTER_DEFAULT)?;
@@ -271,15 +294,14 @@ fn run(
             let handle = ServoLoop::spawn(cfg, side)?;
             eprintln!("teleop master: {}", handle.realtime());
             while running(&started) && !handle.is_finished() {
-                std::thread::sleep(Duration::from_secs_f64(common.status_every));
+                wait(&|| handle.is_finished());
                 print(&handle.stats().summary(), &status);
             }
+            let by_itself = handle.is_finished() && !haptix::shutdown::requested();
             let side = handle.stop()?;
             let ls = side.link_stats();
             eprintln!("\nteleop master: stopped, forces zeroed; link {ls:?}");
-            if let Some(e) = side.error() {
-                eprintln!("teleop master: the loop ended on: {e}");
-            }
+            fault = loop_fault(by_itself, side.error());
         }
         _ => {
             let dev = open_device(common, "slave", SLAVE_DEFAULT)?;
@@ -299,15 +321,21 @@ fn run(
             let handle = ServoLoop::spawn(cfg, side)?;
             eprintln!("teleop slave: {}", handle.realtime());
             while running(&started) && !handle.is_finished() {
-                std::thread::sleep(Duration::from_secs_f64(common.status_every));
+                wait(&|| handle.is_finished());
                 print(&handle.stats().summary(), &status);
             }
+            let by_itself = handle.is_finished() && !haptix::shutdown::requested();
             let side = handle.stop()?;
             eprintln!(
                 "\nteleop slave: stopped, holding; link {:?}",
                 side.link_stats()
             );
+            fault = loop_fault(by_itself, side.error());
         }
+    }
+    if let Some(sig) = haptix::shutdown::signal() {
+        // The guards end the process by this signal once the devices are closed.
+        eprintln!("teleop {role}: ending on signal {sig}; devices zeroed, stopped and closed");
     }
     if let Some(r) = recorder {
         let st = r.stop()?;
@@ -316,15 +344,23 @@ fn run(
             st.written, st.dropped
         );
     }
-    Ok(())
+    Ok(fault)
+}
+
+/// The error that ended the loop, when it ended on one (a faulted or panicked device).
+fn loop_fault(by_itself: bool, error: Option<&Error>) -> Option<String> {
+    let e = error?;
+    let fatal = matches!(e.kind(), ErrorKind::Faulted | ErrorKind::Panic);
+    (by_itself || fatal).then(|| e.to_string())
 }
 
 fn main() {
     let args = Args::parse();
     let result = match &args.command {
-        Command::Keygen { out } => {
-            write_key_file(out).map(|()| eprintln!("teleop: wrote a new key to {}", out.display()))
-        }
+        Command::Keygen { out } => write_key_file(out).map(|()| {
+            eprintln!("teleop: wrote a new key to {}", out.display());
+            None
+        }),
         Command::Master { listen, common } => run("master", common, UdpRole::Server, *listen),
         Command::Slave {
             connect,
@@ -332,8 +368,15 @@ fn main() {
             common,
         } => run("slave", common, UdpRole::Client(*connect), *bind),
     };
-    if let Err(e) = result {
-        eprintln!("teleop: {e}");
-        std::process::exit(1);
+    match result {
+        Ok(None) => {}
+        Ok(Some(fault)) => {
+            eprintln!("teleop: the loop ended on a device fault: {fault}");
+            std::process::exit(1);
+        }
+        Err(e) => {
+            eprintln!("teleop: {e}");
+            std::process::exit(1);
+        }
     }
 }

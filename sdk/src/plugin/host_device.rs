@@ -277,7 +277,7 @@ impl PluginDevice {
         let message = if detail.is_empty() {
             kind.describe().to_owned()
         } else {
-            strip_device_prefix(&id, &detail).to_owned()
+            strip_device_prefix(&id, kind.strip_description(&detail)).to_owned()
         };
         match kind {
             ErrorKind::Panic => {

@@ -325,7 +325,9 @@ fn entry_message(entry: &abi::haptix_plugin_entry) -> Option<String> {
 impl LoadedPlugin {
     fn status_error(&self, what: &str, status: abi::haptix_status) -> Error {
         let kind = ErrorKind::from_status(status).unwrap_or(ErrorKind::Device);
-        let detail = entry_message(&self.lib.entry).unwrap_or_else(|| kind.describe().to_owned());
+        let detail = entry_message(&self.lib.entry)
+            .map(|m| kind.strip_description(&m).to_owned())
+            .unwrap_or_else(|| kind.describe().to_owned());
         Error::Status {
             kind,
             message: format!(
