@@ -94,6 +94,29 @@ fn host(dir: &Path) {
     }
 }
 
+/// A directory of its own for the two sockets, removed at the end.
+struct TempDir(std::path::PathBuf);
+
+impl TempDir {
+    fn new() -> TempDir {
+        let p =
+            std::env::temp_dir().join(format!("haptix-fingertip-sigkill-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir(&p).unwrap();
+        TempDir(p)
+    }
+
+    fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// Kills the child if the parent fails before it does.
 struct Child(std::process::Child);
 
@@ -106,7 +129,7 @@ impl Drop for Child {
 
 /// The parent: the display's firmware, and the one who kills the host.
 fn display() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = TempDir::new();
     let sock = UnixDatagram::bind(dir.path().join("display.sock")).unwrap();
     let mut child = Child(
         Command::new(std::env::current_exe().unwrap())
