@@ -74,6 +74,7 @@ struct Outcome {
     work_total: f64,
     initial: f64,
     min_tank: f64,
+    max_tank: f64,
     worst_balance: f64,
     worst_work_mismatch: f64,
     worst_split: f64,
@@ -98,7 +99,8 @@ fn run(cfg: PassivityConfig, line: DelayLineConfig, seconds: f64, push_to: f64) 
         }),
         MasterSideConfig {
             channel_timeout: timeout,
-            max_force_rate: f64::INFINITY,
+            // The safety layer as the experiments run it (500 N/s on the master).
+            ..MasterSideConfig::default()
         },
     )
     .unwrap();
@@ -119,6 +121,7 @@ fn run(cfg: PassivityConfig, line: DelayLineConfig, seconds: f64, push_to: f64) 
         work_total: 0.0,
         initial: cfg.master_tank + cfg.slave_tank,
         min_tank: f64::INFINITY,
+        max_tank: 0.0,
         worst_balance: 0.0,
         worst_work_mismatch: 0.0,
         worst_split: 0.0,
@@ -149,14 +152,17 @@ fn run(cfg: PassivityConfig, line: DelayLineConfig, seconds: f64, push_to: f64) 
         let (hm, tm) = mt.read();
         let (hs, ts) = st.read();
         o.min_tank = o.min_tank.min(hm).min(hs);
+        o.max_tank = o.max_tank.max(hm).max(hs);
         o.worst_work_mismatch = o.worst_work_mismatch.max((tm.work - work_m).abs());
-        // Energy balance: tanks + in flight + lost (+ refused at a ceiling or as repeats)
-        //   = initial - sum of the work the devices did.
+        // Energy balance: tanks + in flight + lost (+ refused at a ceiling or as repeats, + harvested
+        // work spilled at a ceiling) = initial - sum of the work the devices did.
         let (sent_a, delivered_a) = *a_obs.lock().unwrap();
         let (sent_b, delivered_b) = *b_obs.lock().unwrap();
         let in_flight_or_lost = (sent_a - delivered_b) + (sent_b - delivered_a);
         let refused = (delivered_a - tm.received) + (delivered_b - ts.received);
-        let balance = hm + hs + in_flight_or_lost + refused - (o.initial - tm.work - ts.work);
+        let spilled = tm.spilled + ts.spilled;
+        let balance =
+            hm + hs + in_flight_or_lost + refused + spilled - (o.initial - tm.work - ts.work);
         o.worst_balance = o.worst_balance.max(balance.abs());
         o.work_total = tm.work + ts.work;
         // The split: tau_PL + tau_C = tau_TL, |tau_C| <= |tau_TL|, no cut while the tank pays.
@@ -183,7 +189,7 @@ fn run(cfg: PassivityConfig, line: DelayLineConfig, seconds: f64, push_to: f64) 
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
 
     #[test]
     fn energy_is_conserved_and_the_loop_stays_passive(
@@ -199,7 +205,10 @@ proptest! {
         prop_assert!(o.worst_balance < 1e-9, "energy balance off by {} J", o.worst_balance);
         prop_assert!(o.worst_work_mismatch < 1e-9, "tank work differs from the devices' work by {}", o.worst_work_mismatch);
         prop_assert!(o.work_total <= o.initial + 1e-3, "generated {} J > initial {} J", o.work_total, o.initial);
-        prop_assert!(o.min_tank >= -1e-3, "tank dipped to {}", o.min_tank);
+        // The floor H_min pays the work prediction's error: a tank dips below it by at most
+        // 0.11 mJ in these runs (asserted: half the floor), and never below zero.
+        prop_assert!(o.min_tank >= cfg.tank_min / 2.0, "tank dipped to {} J", o.min_tank);
+        prop_assert!(o.max_tank <= cfg.tank_max.unwrap(), "tank rose to {} J", o.max_tank);
         prop_assert!(o.worst_split < 1e-12, "split off by {}", o.worst_split);
         prop_assert_eq!(o.cut_while_sufficient, 0);
     }

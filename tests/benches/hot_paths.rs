@@ -358,6 +358,7 @@ fn predictive(c: &mut Criterion) {
                 force: Vec3::ZERO,
                 fingertip_force: Vec3::ZERO,
                 aux: [0.0; 4],
+                safety: None,
             };
             master.tick(&mut ctx);
             black_box(ctx.force)

@@ -67,6 +67,10 @@ struct Args {
     /// generated and whether it went unstable.
     #[arg(long)]
     bypass_passivity: bool,
+    /// Floor of each energy tank, H_min (J): never sent, and kept for the passivity layer's
+    /// prediction error; default the pipeline's (`PassivityConfig::tank_min`, 0.5 mJ).
+    #[arg(long)]
+    tank_min: Option<f64>,
     /// Write every number to this JSON file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -209,6 +213,9 @@ fn run() -> haptix::Result<()> {
             let varied = subject.vary(&mut rng, 0.1);
             let mut spec = TrialSpec::new(feedback, delay, varied);
             spec.layer = layer;
+            if let Some(h) = args.tank_min {
+                spec.passivity.tank_min = h;
+            }
             let result = run_trial(&spec)?;
             records.push(TrialRecord {
                 subject: s,

@@ -12,6 +12,7 @@
 
 use crate::channel::Message;
 use crate::device::{CutaneousState, MasterState, SlaveCommand, SlaveState};
+use crate::servo::safety::ForceSafety;
 use crate::units::Vec3;
 
 pub mod direct;
@@ -48,6 +49,22 @@ pub struct MasterContext<'a> {
     pub fingertip_force: Vec3,
     /// Output: four values to record with the tick (named by [`MasterHalf::aux_names`]).
     pub aux: [f64; 4],
+    /// The safety layer that `force` goes through before the device applies it, when the half runs
+    /// in a servo side (`None`: the force is applied as commanded). See [`Self::applied_force`].
+    pub safety: Option<&'a ForceSafety>,
+}
+
+impl MasterContext<'_> {
+    /// The force the master will really apply from the next exchange on when the half outputs
+    /// `force` (N): what the safety layer's clamp, rate limit and velocity check let through. A half
+    /// that keeps energy books (the passivity layer) plans with this, not with its own output.
+    #[inline]
+    pub fn applied_force(&self, force: Vec3) -> Vec3 {
+        match self.safety {
+            Some(s) => s.preview(force, self.master.velocity, self.dt, 0).0,
+            None => force,
+        }
+    }
 }
 
 /// What the slave half sees and fills in one tick.

@@ -89,6 +89,15 @@ impl ForceSafety {
     /// `zero` carries watchdog events ([`Events::LATE_TICK`], [`Events::CHANNEL_SILENT`]) that force
     /// the output to zero. Returns the force to apply and what was done. `[servo]`
     pub fn filter(&mut self, desired: Vec3, velocity: Vec3, dt: f64, zero: u32) -> (Vec3, Events) {
+        let (f, ev) = self.preview(desired, velocity, dt, zero);
+        self.last = f;
+        (f, ev)
+    }
+
+    /// What [`filter`](Self::filter) would let through, without changing the filter's state: a
+    /// pipeline that must know the force the device will really apply (the passivity layer) asks
+    /// this before it commits. `[servo]`
+    pub fn preview(&self, desired: Vec3, velocity: Vec3, dt: f64, zero: u32) -> (Vec3, Events) {
         let mut ev = zero & (Events::LATE_TICK | Events::CHANNEL_SILENT);
         if !desired.is_finite() {
             ev |= Events::NOT_FINITE;
@@ -97,7 +106,6 @@ impl ForceSafety {
             ev |= Events::OVER_SPEED;
         }
         if Events(ev).zeroed() {
-            self.last = Vec3::ZERO;
             return (Vec3::ZERO, Events(ev));
         }
         let mut f = clamp_norm(desired, self.limits.max_force);
@@ -116,7 +124,6 @@ impl ForceSafety {
             f = self.last + clamp_norm(step, max_step);
             ev |= Events::RATE_LIMITED;
         }
-        self.last = f;
         (f, Events(ev))
     }
 

@@ -341,6 +341,7 @@ impl MasterSide {
             force: Vec3::ZERO,
             fingertip_force: Vec3::ZERO,
             aux: [0.0; 4],
+            safety: Some(&self.force_safety),
         };
         self.pipeline.tick(&mut ctx);
         let (desired, fingertip_desired, aux) = (ctx.force, ctx.fingertip_force, ctx.aux);

@@ -3,8 +3,9 @@
 //! Each side owns a tank H (J). Every tick the side pays the exact work its device did over the last
 //! sample, `F(k-1) . (x(k) - x(k-1))` with the force actually applied, and sends a fraction `beta` of
 //! what is left to the other side as an energy packet. Packets are numbered; a repeated or stale packet
-//! is dropped, so duplication never creates energy and loss only loses it. Above `h_max` a tank stops
-//! accepting energy (the excess is discarded and counted).
+//! is dropped, so duplication never creates energy and loss only loses it. A tank never holds more
+//! than `h_max`: energy above it, from a packet or from work the device harvested, is discarded and
+//! counted (a fuller tank would loosen the bound on what the side can release later).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -24,6 +25,8 @@ pub struct TankTotals {
     pub received: f64,
     /// Energy received but refused because the tank was at its ceiling.
     pub discarded: f64,
+    /// Energy harvested from the device (negative work) but discarded at the ceiling.
+    pub spilled: f64,
     /// Packets dropped as repeats or as older than the window.
     pub repeats: u64,
 }
@@ -34,6 +37,7 @@ pub struct EnergyTank {
     h: f64,
     beta: f64,
     h_max: Option<f64>,
+    floor: f64,
     window: SeqWindow,
     next_seq: u64,
     totals: TankTotals,
@@ -63,6 +67,7 @@ impl EnergyTank {
             h: initial,
             beta,
             h_max,
+            floor: 0.0,
             window: SeqWindow::default(),
             next_seq: 1,
             totals: TankTotals {
@@ -72,7 +77,25 @@ impl EnergyTank {
         })
     }
 
-    /// Energy in the tank now (J). It may dip a little below zero for a tick.
+    /// The same tank with a floor `h_min` (J, finite, `>= 0`, at most the ceiling): it never sends
+    /// energy it holds below the floor, so what the floor holds stays on this side for the error of
+    /// the passivity layer's work prediction.
+    pub fn with_floor(mut self, h_min: f64) -> Result<EnergyTank> {
+        if !(h_min.is_finite() && h_min >= 0.0 && self.h_max.is_none_or(|m| h_min <= m)) {
+            return Err(Error::invalid(format!(
+                "tank floor must be finite, >= 0 J and at most the ceiling, got {h_min}"
+            )));
+        }
+        self.floor = h_min;
+        Ok(self)
+    }
+
+    /// The floor (J): energy below it is never sent.
+    pub fn floor(&self) -> f64 {
+        self.floor
+    }
+
+    /// Energy in the tank now (J).
     pub fn energy(&self) -> f64 {
         self.h
     }
@@ -88,6 +111,12 @@ impl EnergyTank {
         if work.is_finite() {
             self.h -= work;
             self.totals.work += work;
+            if let Some(m) = self.h_max
+                && self.h > m
+            {
+                self.totals.spilled += self.h - m;
+                self.h = m;
+            }
         }
     }
 
@@ -109,13 +138,14 @@ impl EnergyTank {
         self.totals.discarded += joules - taken;
     }
 
-    /// The packet to send this tick, if the tank has energy: `beta H` leaves the tank.
+    /// The packet to send this tick, if the tank holds energy above its floor: `beta (H - H_min)`
+    /// leaves the tank.
     #[inline]
     pub fn emit(&mut self, t: f64) -> Option<Message> {
-        if self.h <= 0.0 || self.beta == 0.0 {
+        if self.h <= self.floor || self.beta == 0.0 {
             return None;
         }
-        let out = self.beta * self.h;
+        let out = self.beta * (self.h - self.floor);
         self.h -= out;
         self.totals.sent += out;
         let seq = self.next_seq;
@@ -131,7 +161,7 @@ impl EnergyTank {
 /// A tank's state published each tick for another thread (a test, a status line): no locks.
 #[derive(Debug, Default)]
 pub struct TankProbe {
-    values: [AtomicU64; 6],
+    values: [AtomicU64; 7],
     repeats: AtomicU64,
 }
 
@@ -140,11 +170,15 @@ impl TankProbe {
     #[inline]
     pub fn publish(&self, tank: &EnergyTank) {
         let t = tank.totals;
-        for (slot, v) in
-            self.values
-                .iter()
-                .zip([tank.h, t.initial, t.work, t.sent, t.received, t.discarded])
-        {
+        for (slot, v) in self.values.iter().zip([
+            tank.h,
+            t.initial,
+            t.work,
+            t.sent,
+            t.received,
+            t.discarded,
+            t.spilled,
+        ]) {
             slot.store(v.to_bits(), Ordering::Relaxed);
         }
         self.repeats.store(t.repeats, Ordering::Relaxed);
@@ -161,6 +195,7 @@ impl TankProbe {
                 sent: v(3),
                 received: v(4),
                 discarded: v(5),
+                spilled: v(6),
                 repeats: self.repeats.load(Ordering::Relaxed),
             },
         )
@@ -191,6 +226,38 @@ mod tests {
         b.receive(seq + 1, 0.1);
         assert!((b.energy() - 0.050).abs() < 1e-15);
         assert!((b.totals().discarded - (0.1 - 0.0405)).abs() < 1e-12);
+        // Harvested work cannot lift a tank past its ceiling either: the excess is spilled.
+        let mut full = EnergyTank::new(0.049, 0.1, Some(0.050)).unwrap();
+        full.pay(-0.003);
+        assert!((full.energy() - 0.050).abs() < 1e-15, "{}", full.energy());
+        assert!((full.totals().spilled - 0.002).abs() < 1e-15);
+        assert!((full.totals().work + 0.003).abs() < 1e-15);
+        // Energy below the floor stays: 10 mJ with a 4 mJ floor sends 0.1 * 6 mJ.
+        let mut floored = EnergyTank::new(0.010, 0.1, Some(0.050))
+            .unwrap()
+            .with_floor(0.004)
+            .unwrap();
+        let Some(Message::Energy { joules, .. }) = floored.emit(0.0) else {
+            panic!()
+        };
+        assert!((joules - 0.0006).abs() < 1e-15 && (floored.energy() - 0.0094).abs() < 1e-15);
+        floored.pay(0.0060);
+        assert!(
+            floored.emit(0.0).is_none(),
+            "below its floor a tank sends nothing"
+        );
+        assert!(
+            EnergyTank::new(0.01, 0.1, Some(0.02))
+                .unwrap()
+                .with_floor(0.03)
+                .is_err()
+        );
+        assert!(
+            EnergyTank::new(0.01, 0.1, None)
+                .unwrap()
+                .with_floor(f64::NAN)
+                .is_err()
+        );
         // Empty tanks send nothing.
         let mut empty = EnergyTank::new(0.0, 0.1, None).unwrap();
         assert!(empty.emit(0.0).is_none());

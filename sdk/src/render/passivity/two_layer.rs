@@ -7,7 +7,9 @@ use crate::SlaveCommand;
 use crate::channel::Message;
 use crate::error::Result;
 use crate::render::passivity::tank::{EnergyTank, TankProbe};
-use crate::render::passivity::{Feedback, Layer, PassivityConfig, plan, tdpa};
+use crate::render::passivity::{
+    Budget, Feedback, Layer, PassivityConfig, WorkModel, gamma, guard, plan, tdpa,
+};
 use crate::render::{MasterContext, MasterHalf, Outbox, SlaveContext, SlaveHalf, post};
 use crate::units::Vec3;
 
@@ -63,24 +65,43 @@ struct SideEnergy {
     tank: EnergyTank,
     tank_probe: Arc<TankProbe>,
     split_probe: Arc<SplitProbe>,
-    /// Position and applied force at the last tick.
-    prev: Option<(Vec3, Vec3)>,
+    /// Position, velocity and applied force at the last tick.
+    prev: Option<(Vec3, Vec3, Vec3)>,
+    /// The work model of this tick (external force estimated from the last sample).
+    model: WorkModel,
     /// False in mode C and without a passivity layer: the tank only keeps the books.
     uses_tank: bool,
     layer: Layer,
-    mass: f64,
+    beta: f64,
+    h_min: f64,
+}
+
+/// The passivity layer's decision for one tick.
+#[derive(Debug, Clone, Copy)]
+struct Decision {
+    /// What of `tau_TL` may act.
+    tau_pl: Vec3,
+    /// gamma (two-layer) or the TDPA damping (N s/m).
+    figure: f64,
+    budget: Budget,
 }
 
 impl SideEnergy {
     fn new(cfg: &PassivityConfig, initial: f64, mass: f64) -> Result<Self> {
         Ok(SideEnergy {
-            tank: EnergyTank::new(initial, cfg.beta, cfg.tank_max)?,
+            tank: EnergyTank::new(initial, cfg.beta, cfg.tank_max)?.with_floor(cfg.tank_min)?,
             tank_probe: Arc::new(TankProbe::default()),
             split_probe: Arc::new(SplitProbe::default()),
             prev: None,
+            model: WorkModel {
+                mass,
+                dt: 1e-3,
+                external: Vec3::ZERO,
+            },
             uses_tank: cfg.feedback != Feedback::C && !matches!(cfg.layer, Layer::Bypass),
             layer: cfg.layer,
-            mass,
+            beta: cfg.beta,
+            h_min: cfg.tank_min,
         })
     }
 
@@ -91,13 +112,28 @@ impl SideEnergy {
         }
     }
 
-    /// Pays the exact work of the force applied over the last sample and sends this tick's packet;
-    /// `applied` is the force the device applies from this tick on. Returns the tank's energy.
-    fn account(&mut self, x: Vec3, applied: Vec3, t: f64, outbox: &mut Outbox) -> f64 {
-        if let Some((x_prev, f_prev)) = self.prev {
+    /// Pays the exact work of the force applied over the last sample, sends this tick's packet and
+    /// estimates the external force from the last sample; `applied` is the force the device applies
+    /// from this tick on. Returns the tank's energy.
+    fn account(
+        &mut self,
+        x: Vec3,
+        v: Vec3,
+        applied: Vec3,
+        t: f64,
+        dt: f64,
+        outbox: &mut Outbox,
+    ) -> f64 {
+        self.model.dt = dt;
+        self.model.external = Vec3::ZERO;
+        if let Some((x_prev, v_prev, f_prev)) = self.prev {
             self.tank.pay(f_prev.dot(x - x_prev));
+            let external = (v - v_prev) * (self.model.mass / dt) - f_prev;
+            if external.is_finite() {
+                self.model.external = external;
+            }
         }
-        self.prev = Some((x, applied));
+        self.prev = Some((x, v, applied));
         if self.uses_tank
             && let Some(p) = self.tank.emit(t)
         {
@@ -106,18 +142,41 @@ impl SideEnergy {
         self.tank.energy()
     }
 
-    /// The passivity layer: what of `tau_tl` may act, and the layer's figure (gamma, or the TDPA
-    /// damping), given the force `committed` for the current sample.
-    fn limit(&self, tau_tl: Vec3, committed: Vec3, v: Vec3, h: f64, dt: f64) -> (Vec3, f64) {
+    /// The passivity layer: what of `tau_tl` may act given the force `committed` for the current
+    /// sample, with the budget it was decided against.
+    fn limit(&self, tau_tl: Vec3, committed: Vec3, v: Vec3, h: f64) -> Decision {
+        let budget = plan(committed, v, h, self.beta, self.h_min, &self.model);
+        let (tau_pl, figure) = if !self.uses_tank {
+            (tau_tl, 1.0)
+        } else {
+            match self.layer {
+                Layer::TwoLayer => {
+                    let g = gamma(tau_tl, &budget, &self.model);
+                    (g * tau_tl, g)
+                }
+                // The controller acts on the balance predicted after the new force's work.
+                Layer::Tdpa(c) => {
+                    let e = budget.energy - self.model.work(tau_tl, budget.velocity);
+                    tdpa::correct(&c, tau_tl, budget.velocity, e, self.model.dt)
+                }
+                Layer::Bypass => (tau_tl, 1.0),
+            }
+        };
+        Decision {
+            tau_pl,
+            figure,
+            budget,
+        }
+    }
+
+    /// The force to command for the approved output `out`, given what the safety layer would apply
+    /// (`applied`) and the force it let through last (`last`). See [`guard`].
+    fn agree(&self, out: Vec3, applied: Vec3, last: Vec3, d: &Decision) -> Vec3 {
         if !self.uses_tank {
-            return (tau_tl, 1.0);
+            return out;
         }
-        let (g, h_left) = plan(tau_tl, committed, v, h, dt, self.mass);
-        match self.layer {
-            Layer::TwoLayer => (g * tau_tl, g),
-            Layer::Tdpa(c) => tdpa::correct(&c, tau_tl, v, h_left, dt),
-            Layer::Bypass => (tau_tl, 1.0),
-        }
+        let allowed = d.budget.energy.max(self.model.work(out, d.budget.velocity));
+        guard(out, applied, last, allowed, &d.budget, &self.model)
     }
 
     fn publish(&self, split: &Split) {
@@ -177,7 +236,10 @@ impl MasterHalf for PassivityMaster {
             }
         }
         let (x, v) = (ctx.master.position, ctx.master.velocity);
-        let h = self.side.account(x, ctx.master.force, ctx.t, ctx.outbox);
+        let committed = ctx.master.force;
+        let h = self
+            .side
+            .account(x, v, committed, ctx.t, ctx.dt, ctx.outbox);
         let tau_tl = self.feedback;
         let mut split = Split {
             tau_tl,
@@ -187,12 +249,17 @@ impl MasterHalf for PassivityMaster {
         if self.cfg.feedback == Feedback::C {
             split.tau_c = tau_tl;
         } else {
-            (split.tau_pl, scale) = self.side.limit(tau_tl, ctx.master.force, v, h, ctx.dt);
+            let d = self.side.limit(tau_tl, committed, v, h);
+            (split.tau_pl, scale) = (d.tau_pl, d.figure);
             if self.side.uses_tank && h < self.cfg.tank_desired {
                 split.tau_tlc = -self.cfg.alpha * (self.cfg.tank_desired - h) * v;
             }
             split.tau_c = tau_tl - split.tau_pl;
-            ctx.force = split.tau_pl + split.tau_tlc;
+            // The safety layer's rate limit may hold a force the layer has cut: command what the
+            // tank can pay for as really applied.
+            let out = split.tau_pl + split.tau_tlc;
+            let last = ctx.safety.map_or(committed, |s| s.last());
+            ctx.force = self.side.agree(out, ctx.applied_force(out), last, &d);
         }
         let mut clipped = 0.0;
         if self.cfg.feedback != Feedback::K {
@@ -276,14 +343,15 @@ impl SlaveHalf for PassivitySlave {
             SlaveCommand::Force(f) => f,
             _ => Vec3::ZERO,
         };
-        let h = self.side.account(x, applied, ctx.t, ctx.outbox);
+        let h = self.side.account(x, v, applied, ctx.t, ctx.dt, ctx.outbox);
         let mut split = Split::default();
         let mut scale = 1.0;
         match self.target {
             None => ctx.command = SlaveCommand::Hold,
             Some((xt, vt)) => {
                 split.tau_tl = self.cfg.kp * (xt - x) + self.cfg.kd * (vt - v);
-                (split.tau_pl, scale) = self.side.limit(split.tau_tl, applied, v, h, ctx.dt);
+                let d = self.side.limit(split.tau_tl, applied, v, h);
+                (split.tau_pl, scale) = (d.tau_pl, d.figure);
                 split.tau_c = split.tau_tl - split.tau_pl;
                 ctx.command = SlaveCommand::Force(split.tau_pl);
             }
@@ -303,5 +371,75 @@ impl SlaveHalf for PassivitySlave {
 
     fn aux_names(&self) -> [&'static str; 4] {
         ["tank_energy", self.side.aux_names(), "tau_tl_norm", ""]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::device::MasterState;
+    use crate::render::passivity::TdpaConfig;
+
+    /// One master tick with the slave force `f` (N) just received, at velocity `v` (m/s).
+    fn tick(m: &mut PassivityMaster, f: Vec3, v: Vec3) -> (Vec3, [f64; 4]) {
+        let state = MasterState {
+            velocity: v,
+            ..Default::default()
+        };
+        let inbox = [Message::SlaveState {
+            t: 0.0,
+            position: Vec3::ZERO,
+            velocity: Vec3::ZERO,
+            force: f,
+        }];
+        let mut outbox = Outbox::new();
+        let mut ctx = MasterContext {
+            t: 0.0,
+            dt: 1e-3,
+            master: &state,
+            cutaneous: None,
+            inbox: &inbox,
+            outbox: &mut outbox,
+            force: Vec3::ZERO,
+            fingertip_force: Vec3::ZERO,
+            aux: [0.0; 4],
+            safety: None,
+        };
+        m.tick(&mut ctx);
+        (ctx.force, ctx.aux)
+    }
+
+    fn config(layer: Layer) -> PassivityConfig {
+        PassivityConfig {
+            feedback: Feedback::K,
+            layer,
+            master_tank: 1e-3,
+            tank_min: 0.0,
+            tank_desired: 0.0,
+            ..Default::default()
+        }
+    }
+
+    /// TDPA's controller acts on the balance predicted after the new force, before the tank is
+    /// overdrawn. 10 N along 0.5 m/s would take W = 10 (0.5e-3 + 10e-6 / 0.4) = 5.25 mJ from a tank
+    /// whose budget is 0.9 * 0.9 mJ (1 mJ, beta 0.1 sent now and next tick): e = -4.44 mJ,
+    /// a = 4.44e-3 / (1e-3 * 0.25) = 17.76 N s/m, F' = 10 - 17.76 * 0.5 = 1.12 N.
+    #[test]
+    fn tdpa_damps_a_force_that_would_overdraw_the_tank() {
+        let mut m = PassivityMaster::new(config(Layer::Tdpa(TdpaConfig {
+            v_min: 1e-4,
+            a_max: 1000.0,
+        })))
+        .unwrap();
+        let (f, aux) = tick(&mut m, Vec3::Z * 10.0, Vec3::Z * 0.5);
+        let e = 0.81e-3 - 5.25e-3;
+        let a = -e / (1e-3 * 0.25);
+        assert!((aux[1] - a).abs() < 1e-9, "damping {}", aux[1]);
+        assert!((f.z - (10.0 - a * 0.5)).abs() < 1e-9, "{f}");
+        // The two-layer controller scales the same force to its budget instead: 0.81 / 5.25.
+        let mut m = PassivityMaster::new(config(Layer::TwoLayer)).unwrap();
+        let (f, aux) = tick(&mut m, Vec3::Z * 10.0, Vec3::Z * 0.5);
+        assert!((aux[1] - 0.81 / 5.25).abs() < 1e-12, "gamma {}", aux[1]);
+        assert!((f.z - 10.0 * 0.81 / 5.25).abs() < 1e-9, "{f}");
     }
 }

@@ -211,6 +211,7 @@ mod tests {
             force: Vec3::ZERO,
             fingertip_force: Vec3::ZERO,
             aux: [0.0; 4],
+            safety: None,
         };
         half.tick(&mut ctx);
         let force = ctx.force;

@@ -295,6 +295,7 @@ mod tests {
             force: Vec3::ZERO,
             fingertip_force: Vec3::ZERO,
             aux: [0.0; 4],
+            safety: None,
         };
         m.tick(&mut ctx);
         let out = (ctx.force, ctx.aux);
