@@ -40,7 +40,7 @@ use std::time::{Duration, Instant};
 use crate::device::{
     CutaneousCommand, Device, DeviceInfo, DeviceStatus, Extension, MasterCommand, SlaveCommand,
 };
-use crate::error::{Error, Result};
+use crate::error::{Error, ErrorKind, Result};
 use crate::{Cutaneous, CutaneousState, Master, MasterState, Slave, SlaveState};
 
 /// The environment variable that turns the process guards off (any value but `""` and `"0"`).
@@ -204,6 +204,9 @@ struct Slot {
     last_user: AtomicU64,
     device: UnsafeCell<Option<Box<dyn Device>>>,
     label: String,
+    /// The last status seen, for a `status` asked while another thread is in a call
+    /// (`haptix_device_status` is `[any]`).
+    status: AtomicU8,
 }
 
 // SAFETY: `device` is only touched by the thread that holds `claim` (compare-exchange from FREE to its
@@ -380,6 +383,7 @@ pub fn register(device: Box<dyn Device>, plugin: &str) -> Box<dyn Device> {
         claim: AtomicU64::new(FREE),
         last_user: AtomicU64::new(token()),
         label: format!("device {} of plugin {plugin}", info.id),
+        status: AtomicU8::new(status_code(device.status())),
         device: UnsafeCell::new(Some(device)),
     });
     {
@@ -428,6 +432,20 @@ impl Guarded {
         }
     }
 
+    fn note(&self, s: DeviceStatus) {
+        self.slot.status.store(status_code(s), Ordering::Relaxed);
+    }
+
+    /// Keeps a fault an exchange reported for `status` (the error path only: no cost per tick).
+    fn note_err<T>(&self, r: Result<T>) -> Result<T> {
+        if let Err(e) = &r
+            && matches!(e.kind(), ErrorKind::Faulted | ErrorKind::Panic)
+        {
+            self.note(DeviceStatus::Faulted);
+        }
+        r
+    }
+
     fn unavailable(&self) -> Error {
         if self.slot.claim.load(Ordering::Acquire) == CLOSED || requested() {
             self.closed()
@@ -446,16 +464,37 @@ impl Device for Guarded {
     }
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
-        self.with(|d| d.start(servo_rate_hz))
+        self.with(|d| {
+            let r = d.start(servo_rate_hz);
+            self.note(d.status());
+            r
+        })
     }
 
     fn stop(&mut self) -> Result<()> {
-        self.with(|d| d.stop())
+        self.with(|d| {
+            let r = d.stop();
+            self.note(d.status());
+            r
+        })
     }
 
     fn status(&self) -> DeviceStatus {
-        self.with(|d| Ok(d.status()))
-            .unwrap_or(DeviceStatus::Faulted)
+        match self.with(|d| Ok(d.status())) {
+            Ok(s) => {
+                self.note(s);
+                s
+            }
+            // Another thread is in a call (a servo loop): the last status seen, without waiting.
+            Err(e) if e.kind() == ErrorKind::InvalidArgument => {
+                match self.slot.status.load(Ordering::Relaxed) {
+                    0 => DeviceStatus::Idle,
+                    1 => DeviceStatus::Running,
+                    _ => DeviceStatus::Faulted,
+                }
+            }
+            Err(_) => DeviceStatus::Faulted,
+        }
     }
 
     fn as_master(&mut self) -> Option<&mut dyn Master> {
@@ -475,6 +514,14 @@ impl Device for Guarded {
     }
 }
 
+fn status_code(s: DeviceStatus) -> u8 {
+    match s {
+        DeviceStatus::Idle => 0,
+        DeviceStatus::Running => 1,
+        DeviceStatus::Faulted => 2,
+    }
+}
+
 fn role_gone(id: &str, role: &str) -> Error {
     Error::Unsupported(format!("device {id} has no {role} role"))
 }
@@ -482,30 +529,33 @@ fn role_gone(id: &str, role: &str) -> Error {
 impl Master for Guarded {
     fn exchange(&mut self, command: Option<&MasterCommand>) -> Result<MasterState> {
         let id = &self.info.id;
-        self.with(|d| match d.as_master() {
+        let r = self.with(|d| match d.as_master() {
             Some(m) => m.exchange(command),
             None => Err(role_gone(id, "master")),
-        })
+        });
+        self.note_err(r)
     }
 }
 
 impl Slave for Guarded {
     fn exchange(&mut self, command: Option<&SlaveCommand>) -> Result<SlaveState> {
         let id = &self.info.id;
-        self.with(|d| match d.as_slave() {
+        let r = self.with(|d| match d.as_slave() {
             Some(s) => s.exchange(command),
             None => Err(role_gone(id, "slave")),
-        })
+        });
+        self.note_err(r)
     }
 }
 
 impl Cutaneous for Guarded {
     fn exchange(&mut self, command: Option<&CutaneousCommand>) -> Result<CutaneousState> {
         let id = &self.info.id;
-        self.with(|d| match d.as_cutaneous() {
+        let r = self.with(|d| match d.as_cutaneous() {
             Some(c) => c.exchange(command),
             None => Err(role_gone(id, "cutaneous")),
-        })
+        });
+        self.note_err(r)
     }
 }
 
@@ -699,6 +749,11 @@ mod tests {
         // SAFETY: as above.
         let slot = unsafe { (*g).slot.clone() };
         let _held = slot.try_claim().unwrap();
+        // `status` from another thread meanwhile neither waits nor fails: the last one seen.
+        // SAFETY: as above; `d` outlives the scope.
+        let dev: &Guarded = unsafe { &*g };
+        let seen = std::thread::scope(|s| s.spawn(|| dev.status()).join().unwrap());
+        assert_eq!(seen, DeviceStatus::Running);
         let e = std::thread::scope(|s| s.spawn(|| slot.try_claim().is_none()).join().unwrap());
         assert!(e, "the claim excludes a second thread");
     }
