@@ -127,6 +127,40 @@ fn plugin() -> LoadedPlugin {
     LoadedPlugin::load(haptix_tests::built_library("haptix_phantom_omni_plugin")).unwrap()
 }
 
+/// Set in a child process of these tests to the role it plays (see [`child`]).
+const CHILD_VAR: &str = "HAPTIX_OMNI_TEST_CHILD";
+
+/// The role of this process when a test re-ran this test binary as a child, else `None`.
+fn child_role() -> Option<String> {
+    std::env::var(CHILD_VAR).ok()
+}
+
+/// Re-runs this test binary for test `name` alone, as a child with `role`, its stdout piped.
+fn spawn_child(name: &str, role: &str, env: &[(&str, &std::path::Path)]) -> std::process::Child {
+    let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
+    cmd.args([name, "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_VAR, role)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit());
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.spawn().unwrap()
+}
+
+/// Reads the child's stdout until a line ending in `line` (the test harness prints the test's
+/// name before it on the same line); panics if the output ends first.
+fn wait_for_line(child: &mut std::process::Child, line: &str) {
+    use std::io::BufRead;
+    let out = child.stdout.as_mut().unwrap();
+    for l in std::io::BufReader::new(out).lines() {
+        if l.unwrap().ends_with(line) {
+            return;
+        }
+    }
+    panic!("the child process ended before printing {line}");
+}
+
 fn is_frame_call(l: &str) -> bool {
     l == "hdBeginFrame" || l == "hdEndFrame" || l.starts_with("hdSetDoublev")
 }
@@ -446,4 +480,60 @@ fn the_stand_in_enforces_frames_and_keeps_an_error_stack() {
         assert_eq!(none.code, 0, "HD_SUCCESS when empty");
         disable(h);
     }
+}
+
+#[test]
+fn the_stand_in_log_file_survives_sigkill() {
+    const NAME: &str = "the_stand_in_log_file_survives_sigkill";
+    if child_role().is_some() {
+        // The child: a device pushing 0.3 N along x, fed until the parent kills the process.
+        let lib = std::env::var("HAPTIX_OMNI_TEST_LIB").unwrap();
+        let cfg = format!("library = \"{lib}\"\nwatchdog_ms = 1000.0");
+        let mut dev = plugin().open("default", &cfg).unwrap();
+        dev.start(1000.0).unwrap();
+        let m = haptix::device::master_of(dev.as_mut()).unwrap();
+        let push = MasterCommand {
+            force: Vec3::new(0.3, 0.0, 0.0),
+        };
+        m.exchange(Some(&push)).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        println!("READY");
+        loop {
+            let _ = m.exchange(Some(&push));
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    let hd = Hd::new();
+    let log = hd._dir.path().join("hd.log");
+    let mut child = spawn_child(
+        NAME,
+        "hold",
+        &[
+            ("HAPTIX_OMNI_TEST_LIB", hd.path.as_path()),
+            ("HAPTIX_STANDIN_HD_LOG_FILE", log.as_path()),
+        ],
+    );
+    wait_for_line(&mut child, "READY");
+    std::thread::sleep(Duration::from_millis(30));
+    child.kill().unwrap(); // SIGKILL: nothing in the child runs after it
+    child.wait().unwrap();
+    let text = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "hdInitDevice(HD_DEFAULT_DEVICE)", "{lines:?}");
+    assert!(
+        lines.contains(&"hdEnable(0x4000)"),
+        "force output was enabled"
+    );
+    // Every line is whole (one write per line), and the last force written is the pushed one:
+    // nobody zeroed it, disabled output or stopped the scheduler.
+    let last_force = lines
+        .iter()
+        .rev()
+        .find(|l| l.starts_with("hdSetDoublev"))
+        .unwrap();
+    assert_eq!(*last_force, "hdSetDoublev(HD_CURRENT_FORCE,0.3,0,0)");
+    for l in ["hdStopScheduler", "hdDisableDevice(1)"] {
+        assert!(!lines.contains(&l), "{l} after SIGKILL?");
+    }
+    assert!(text.ends_with('\n'), "the last line is complete");
 }

@@ -22,10 +22,18 @@
 //! Behind the symbols: a point-mass model of an Omni stylus (45 g, 0.2 N s/m, a box workspace in
 //! mm), optionally with an operator's hand. The `standin_hd_*` functions are the test's control panel:
 //! device presence, calibration state, injected faults, the applied force, and the call log.
+//!
+//! The call log is kept in memory (`standin_hd_log`) and, when `HAPTIX_STANDIN_HD_LOG_FILE` names a
+//! file at the first HD call, appended to that file too: the same line per call, written with one
+//! `write(2)` on an `O_APPEND` descriptor, so a test that kills the process with a signal still reads
+//! every call made before it.
 
+use std::collections::VecDeque;
 use std::ffi::{CStr, c_char, c_double, c_int, c_uint, c_ulong, c_ushort, c_void};
+use std::fs::{File, OpenOptions};
+use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 type Hhd = c_uint;
@@ -131,7 +139,7 @@ struct State {
     next_handle: HDSchedulerHandle,
     scheduler: Option<(Arc<AtomicBool>, std::thread::JoinHandle<()>)>,
     frames: u64,
-    log: Vec<String>,
+    log: VecDeque<String>,
 }
 
 impl State {
@@ -157,7 +165,7 @@ impl State {
             next_handle: 1,
             scheduler: None,
             frames: 0,
-            log: Vec::new(),
+            log: VecDeque::new(),
         }
     }
 
@@ -169,10 +177,14 @@ impl State {
         });
     }
 
+    /// Records one call: in memory (the oldest lines dropped past `LOG_CAP`), and, when
+    /// `HAPTIX_STANDIN_HD_LOG_FILE` is set, appended to that file at once.
     fn log(&mut self, s: String) {
-        if self.log.len() < 200_000 {
-            self.log.push(s);
+        log_to_file(&s);
+        if self.log.len() >= LOG_CAP {
+            self.log.pop_front();
         }
+        self.log.push_back(s);
     }
 
     /// The force the motors give now (N): zero without output, or when frames stopped coming.
@@ -207,6 +219,32 @@ impl State {
 }
 
 static STATE: Mutex<Option<State>> = Mutex::new(None);
+
+/// Lines kept in memory; a long run keeps its latest calls (the close sequence included).
+const LOG_CAP: usize = 200_000;
+
+/// The variable naming a file that gets every logged call, one line each.
+const LOG_FILE_VAR: &str = "HAPTIX_STANDIN_HD_LOG_FILE";
+
+/// The log file, opened at the first call with `O_APPEND` (std's append mode) and no user-space
+/// buffer: each line is one `write(2)`, so it is in the file even when a signal kills the process
+/// right after.
+static LOG_FILE: OnceLock<Option<File>> = OnceLock::new();
+
+fn log_to_file(line: &str) {
+    let file = LOG_FILE.get_or_init(|| {
+        let path = std::env::var_os(LOG_FILE_VAR)?;
+        OpenOptions::new().create(true).append(true).open(path).ok()
+    });
+    if let Some(mut f) = file.as_ref() {
+        let mut buf = Vec::with_capacity(line.len() + 1);
+        buf.extend_from_slice(line.as_bytes());
+        buf.push(b'\n');
+        // One write of the whole line: a regular file takes it whole, and O_APPEND places it
+        // after whatever another process appended.
+        let _ = f.write(&buf);
+    }
+}
 
 /// Runs `f` on the library state, never letting a panic unwind into C.
 fn with<R>(fallback: R, f: impl FnOnce(&mut State) -> R) -> R {
@@ -691,7 +729,12 @@ pub unsafe extern "C" fn standin_hd_probe(force: *mut c_double) -> u64 {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn standin_hd_log(buf: *mut c_char, len: usize) -> usize {
     with(0, |s| {
-        let text = s.log.join("\n");
+        let text = s
+            .log
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>()
+            .join("\n");
         if !buf.is_null() && len > 0 {
             let n = text.len().min(len - 1);
             // SAFETY: `buf` is valid for `len` bytes by the caller's contract; n + 1 <= len.
