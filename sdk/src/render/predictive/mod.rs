@@ -42,7 +42,7 @@ pub mod ewrls;
 pub mod models;
 
 pub use baselines::{SpringAdaptorConfig, SpringAdaptorMaster};
-pub use ewrls::{Ewrls, EwrlsConfig};
+pub use ewrls::{Ewrls, EwrlsConfig, Forgetting};
 pub use models::{
     Contact, ContactLatch, ContactModel, Estimator, EstimatorConfig, EstimatorStep, HuntCrossley,
     HuntCrossleyEstimator, KelvinVoigt, KelvinVoigtEstimator, LatchEvent, ModelKind, ModelParams,
