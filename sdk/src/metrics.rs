@@ -1,5 +1,5 @@
 //! Metrics of teleoperation runs: the prediction error of Batty et al. (Sensors 2022, Sec. 3.1;
-//! DESIGN.md 8.6), and small statistics helpers.
+//! docs/predictive.md), and small statistics helpers.
 //!
 //! **Prediction error.** For each slave sample `k_s` (in the palpation phase) find the master
 //! reference `k_m`: the master passed the slave's position `x_s[k_s]` before, moving in the same

@@ -1,4 +1,4 @@
-//! The invariants of the two-layer passivity pipeline (DESIGN 8.1), in the real servo path: simulated
+//! The invariants of the two-layer passivity pipeline (docs/passivity.md), in the real servo path: simulated
 //! master moved by a hand, force-driven slave against a 2 N/mm wall, the pipeline's halves inside
 //! MasterSide/SlaveSide, and a delay line with random delay, jitter, reordering, 10 % loss and
 //! duplication. Work is computed independently from the devices' states and compared with the tanks.

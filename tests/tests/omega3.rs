@@ -501,7 +501,7 @@ fn open_start_tick_and_close_sequences_from_the_call_log() {
     drop(dev);
     let log = dhd.log();
     // Whatever the host sends first, nothing but zero force goes out, and the end is the close
-    // sequence of DESIGN section 9: zero force, dhdStop, dhdClose.
+    // sequence of docs/devices.md: zero force, dhdStop, dhdClose.
     for l in log.iter().filter(|l| l.starts_with("dhdSetForce")) {
         assert_eq!(l, "dhdSetForce(0,0,0,0)");
     }

@@ -89,7 +89,7 @@ pub struct VizConfig {
 }
 
 impl VizConfig {
-    /// Needle insertion (DESIGN 8.3): 640 x 480, z down, 4000 px/m (the 50 mm constraint 200 px
+    /// Needle insertion (docs/passivity.md): 640 x 480, z down, 4000 px/m (the 50 mm constraint 200 px
     /// below the resting surface), 100 px/N, surface at 0, constraint at 0.050 m.
     pub fn needle() -> VizConfig {
         VizConfig {
@@ -110,7 +110,7 @@ impl VizConfig {
         }
     }
 
-    /// Palpation of the foam (DESIGN 8.7): z up, the foam surface at 0 on row 240, no constraint,
+    /// Palpation of the foam (docs/predictive.md): z up, the foam surface at 0 on row 240, no constraint,
     /// 60 px/N so that the 3 N of the reproduced master fit above the handle.
     pub fn palpation() -> VizConfig {
         let mut c = VizConfig::needle();

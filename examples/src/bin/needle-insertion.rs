@@ -1,4 +1,4 @@
-//! The needle-insertion experiments (DESIGN 8.1-8.3, 8.8): a simulated user study of kinesthetic (K),
+//! The needle-insertion experiments (docs/passivity.md): a simulated user study of kinesthetic (K),
 //! cutaneous (C) and combined (KC) feedback through the two-layer passivity pipeline.
 //!
 //! 9 simulated subjects x 6 trials per condition, in randomised order per subject. Per condition it

@@ -1,4 +1,4 @@
-//! The palpation comparison of the predictive pipeline (DESIGN.md 8.4-8.8): direct force feedback,
+//! The palpation comparison of the predictive pipeline (docs/predictive.md): direct force feedback,
 //! the spring-based adaptor, and the predictive pipeline with a Kelvin-Voigt and with a Hunt-Crossley
 //! model, three trials each, on simulated devices touching a foam.
 //!
@@ -17,7 +17,7 @@
 //! with 0.02 N noise. The master and slave sides run in the servo path (`MasterSide`, `SlaveSide`,
 //! safety layer, a `DelayLine` with the optional `--delay` one way) under simulated time.
 //!
-//! Printed per method and trial: the RMSE and mean of the prediction error (DESIGN.md 8.6) over the
+//! Printed per method and trial: the RMSE and mean of the prediction error (docs/predictive.md) over the
 //! palpation phase (insertion excluded), the match rate, the mean match lag, the mean slave speed and
 //! the largest foam force in the phase.
 

@@ -1,5 +1,5 @@
 //! Kinematics of the 3-cable fingertip display (Prattichizzo, Chinello, Pacchierotti, Malvezzi,
-//! IEEE ToH 2013; DESIGN 8.9).
+//! IEEE ToH 2013; docs/fingertip-protocol.md).
 //!
 //! A static body on the nail carries three motors; each pulls a cable attached to a mobile platform
 //! under the finger pad. Anchors `A_i` lie on a circle of radius `r_a` in the body frame (z = 0),

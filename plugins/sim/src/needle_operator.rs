@@ -1,4 +1,4 @@
-//! A simulated operator for the needle-insertion experiments (DESIGN 8.8): a hand holding the master
+//! A simulated operator for the needle-insertion experiments (docs/passivity.md): a hand holding the master
 //! that advances, feels, stops and regulates, as people do.
 //!
 //! The hand's intent moves deeper at the trial speed and is coupled to the handle by a hand impedance
@@ -30,7 +30,7 @@ pub struct NeedleSubject {
 }
 
 impl NeedleSubject {
-    /// A seeded draw from the ranges of DESIGN 8.8.
+    /// A seeded draw from the ranges of docs/passivity.md.
     pub fn draw(rng: &mut impl rand::Rng) -> NeedleSubject {
         NeedleSubject {
             speed: rng.random_range(0.005..=0.015),
@@ -72,7 +72,7 @@ pub struct NeedleOperatorParams {
 }
 
 impl NeedleOperatorParams {
-    /// The defaults of DESIGN 8.8 for a subject, starting at `start`.
+    /// The defaults of docs/passivity.md for a subject, starting at `start`.
     pub fn new(subject: NeedleSubject, start: Vec3) -> Self {
         NeedleOperatorParams {
             subject,

@@ -1,4 +1,4 @@
-//! One trial of the needle-insertion experiments (DESIGN 8.1-8.3, 8.8), run through the real servo
+//! One trial of the needle-insertion experiments (docs/passivity.md), run through the real servo
 //! path: simulated devices (a handle carrying a fingertip display; a force-driven virtual needle in the
 //! needle-insertion environment), a delay line, the passivity pipeline's two halves inside
 //! `MasterSide`/`SlaveSide` with the safety layer, ticked with simulated time.

@@ -1,4 +1,4 @@
-//! A simulated palpation operator (DESIGN.md 8.8), **one-way**: the hand's trajectory does not
+//! A simulated palpation operator (docs/predictive.md), **one-way**: the hand's trajectory does not
 //! depend on the force the master renders.
 //!
 //! Procedure along z (deeper = -z): from the handle's start, press down to an insertion depth at a
@@ -26,13 +26,13 @@ pub struct PalpationTrial {
     pub depth: f64,
     /// Mean speed of the insertion and of the retraction (m/s).
     pub speed: f64,
-    /// Hold at the insertion depth (s). DESIGN.md: 1 s.
+    /// Hold at the insertion depth (s). Default 1 s.
     pub hold: f64,
-    /// Oscillation frequency (Hz), 0.2-0.5 in DESIGN.md.
+    /// Oscillation frequency (Hz), 0.2-0.5 in the comparison.
     pub frequency: f64,
-    /// Oscillation range (m, peak to peak, upward from the insertion depth), 2-4 mm in DESIGN.md.
+    /// Oscillation range (m, peak to peak, upward from the insertion depth), 2-4 mm in the comparison.
     pub range: f64,
-    /// Oscillation time (s): whole cycles until at least this long. DESIGN.md: about 30 s.
+    /// Oscillation time (s): whole cycles until at least this long. Default about 30 s.
     pub duration: f64,
     /// Relative jitter of each cycle's period and range (uniform +-). Default 0.1.
     pub jitter: f64,

@@ -1,4 +1,4 @@
-//! A foam block for palpation (DESIGN.md 8.7): a Hunt-Crossley core plus a Maxwell relaxation branch.
+//! A foam block for palpation (docs/predictive.md): a Hunt-Crossley core plus a Maxwell relaxation branch.
 //!
 //! 1-DoF along z: the foam fills `z < surface` below a horizontal surface; the tool presses down (-z),
 //! the indentation is `d = surface - z` (positive deeper), its rate `v = -z'`, and the force on the tool

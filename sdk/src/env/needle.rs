@@ -1,4 +1,4 @@
-//! The needle-insertion environment (DESIGN 8.3; Prattichizzo et al., IEEE ToH 2012; Pacchierotti
+//! The needle-insertion environment (docs/passivity.md; Prattichizzo et al., IEEE ToH 2012; Pacchierotti
 //! et al. 2013), one degree of freedom along z, positive = deeper.
 //!
 //! The published text leaves the topology open; this is the documented interpretation of 8.3:

@@ -189,45 +189,43 @@ impl<T: Sample> Differentiator<T> {
     }
 }
 
-/// Position and velocity from sampled positions, as the estimator of DESIGN.md 8.4 wants them: the
-/// position low-passed, the velocity the backward difference of the filtered position, low-passed
-/// again with the same cut-off.
+/// Position and velocity from sampled positions, filtered consistently for an estimator whose
+/// force passes through the same low-pass: the position low-passed once, the velocity the backward
+/// difference of that filtered position. Differencing commutes with the (linear) filter, so the
+/// velocity carries the same filter lag as the position and the force, plus the half sample of the
+/// backward difference. (Low-passing the difference again, as the original design did, lags the
+/// velocity behind the force and biases the fit: see the tests.)
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Kinematics<T> {
     position: LowPass<T>,
     diff: Differentiator<T>,
-    velocity: LowPass<T>,
 }
 
 impl<T: Sample> Kinematics<T> {
-    /// Both filters at `cutoff_hz` and sample period `dt` (s).
+    /// The position filter at `cutoff_hz` and sample period `dt` (s).
     pub fn new(cutoff_hz: f64, dt: f64) -> Result<Self> {
         Ok(Kinematics {
             position: LowPass::butterworth(cutoff_hz, dt)?,
             diff: Differentiator::new(),
-            velocity: LowPass::butterworth(cutoff_hz, dt)?,
         })
     }
 
     /// Follows a new sample period (see [`LowPass::set_dt`]).
     pub fn set_dt(&mut self, dt: f64) -> Result<()> {
-        self.position.set_dt(dt)?;
-        self.velocity.set_dt(dt)
+        self.position.set_dt(dt)
     }
 
-    /// One sample: returns (filtered position, filtered velocity).
+    /// One sample: returns (filtered position, its velocity).
     #[inline]
     pub fn step(&mut self, x: T) -> (T, T) {
         let xf = self.position.step(x);
-        let v = self.diff.step(xf, self.position.dt());
-        (xf, self.velocity.step(v))
+        (xf, self.diff.step(xf, self.position.dt()))
     }
 
     /// Forgets the state.
     pub fn reset(&mut self) {
         self.position.reset();
         self.diff.reset();
-        self.velocity.reset();
     }
 }
 
@@ -353,5 +351,48 @@ mod tests {
             (lag - 1.0 / (std::f64::consts::TAU * 5.0)).abs() < 2e-3,
             "{lag}"
         );
+    }
+
+    /// A Kelvin-Voigt force `f = K x + B v` (K = 0.3 N/mm, B = 0.02 N s/mm) at 200 Hz, the force
+    /// through the 5 Hz low-pass and the position through `Kinematics`: least squares on the filtered
+    /// signals recovers K and B, because all three carry the same filter lag. Low-passing the
+    /// velocity a second time (the original design) lags it behind the force; measured here, the fit then
+    /// loses K (-0.2 % at 0.35 + 0.9 Hz, -1.2 % at 1 + 2.5 Hz, -3.4 % at 2 + 4 Hz) while B stays within
+    /// 0.1 %, against -0.01 %, -0.09 % and -0.3 % for K filtered once.
+    #[test]
+    fn consistent_filtering_leaves_the_estimate_unbiased() {
+        let (k, b, dt) = (0.3, 0.02, 1.0 / 200.0);
+        let fit = |twice: bool, f1: f64, f2: f64| {
+            let mut kin = Kinematics::<f64>::new(5.0, dt).unwrap();
+            let mut force = LowPass::<f64>::butterworth(5.0, dt).unwrap();
+            let mut again = LowPass::<f64>::butterworth(5.0, dt).unwrap();
+            let (mut sxx, mut sxv, mut svv, mut sxf, mut svf) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for i in 0..12_000 {
+                let t = i as f64 * dt;
+                let w1 = std::f64::consts::TAU * f1;
+                let w2 = std::f64::consts::TAU * f2;
+                let x = 4.0 + 2.0 * (w1 * t).sin() + 0.5 * (w2 * t).sin();
+                let v = 2.0 * w1 * (w1 * t).cos() + 0.5 * w2 * (w2 * t).cos();
+                let (xf, vf) = kin.step(x);
+                let vf = if twice { again.step(vf) } else { vf };
+                let ff = force.step(k * x + b * v);
+                if i > 400 {
+                    sxx += xf * xf;
+                    sxv += xf * vf;
+                    svv += vf * vf;
+                    sxf += xf * ff;
+                    svf += vf * ff;
+                }
+            }
+            let det = sxx * svv - sxv * sxv;
+            ((svv * sxf - sxv * svf) / det, (sxx * svf - sxv * sxf) / det)
+        };
+        for (f1, f2) in [(0.35, 0.9), (2.0, 4.0)] {
+            let (k1, b1) = fit(false, f1, f2);
+            assert!(((k1 - k) / k).abs() < 5e-3, "K = {k1} at {f1} Hz");
+            assert!(((b1 - b) / b).abs() < 1e-3, "B = {b1} at {f1} Hz");
+        }
+        let (k2, _) = fit(true, 2.0, 4.0);
+        assert!((k2 - k) / k < -0.02, "filtered twice, K = {k2}");
     }
 }

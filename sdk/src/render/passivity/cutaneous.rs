@@ -1,5 +1,5 @@
 //! Cutaneous compensation: the force the passivity layer cut off, `tau_C = tau_TL,m - tau_PL,m`,
-//! rendered on the fingertip instead (DESIGN 8.1 step 9).
+//! rendered on the fingertip instead (docs/passivity.md).
 //!
 //! The cut is mapped from the master frame to the fingertip frame; the display only pushes, so a
 //! negative normal component is clipped at zero, and the clipped part is reported, never silently

@@ -1,5 +1,5 @@
 //! The two-layer passivity pipeline (Franken et al., IEEE T-RO 2011) with cutaneous compensation
-//! (DESIGN 8.1), and TDPA as an alternative passivity layer (8.2).
+//! (docs/passivity.md), and TDPA as an alternative passivity layer.
 //!
 //! Each side runs, every tick:
 //! 1. the **energy accounting**: pay the exact work of the force applied over the last sample into
@@ -75,7 +75,7 @@ pub enum Layer {
     Bypass,
 }
 
-/// Parameters of the passivity pipeline. Defaults are DESIGN 8.1's.
+/// Parameters of the passivity pipeline. Defaults as in docs/passivity.md.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PassivityConfig {
     /// Feedback mode. Default KC.

@@ -1,4 +1,4 @@
-//! Energy tanks and energy packets (DESIGN 8.1).
+//! Energy tanks and energy packets (docs/passivity.md).
 //!
 //! Each side owns a tank H (J). Every tick the side pays the exact work its device did over the last
 //! sample, `F(k-1) . (x(k) - x(k-1))` with the force actually applied, and sends a fraction `beta` of

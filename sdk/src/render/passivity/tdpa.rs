@@ -1,4 +1,4 @@
-//! Time-domain passivity (Ryu and Hannaford) as a passivity layer (DESIGN 8.2).
+//! Time-domain passivity (Ryu and Hannaford) as a passivity layer (docs/passivity.md).
 //!
 //! Observer with exact pairing: the product of the zero-order-held force and the position increment,
 //! `F(n-1) . (x(n) - x(n-1))`, is the exact work, where `f(n) v(n) Ts` misses the energy a sampled
@@ -15,8 +15,8 @@
 //! deficit after the fact.
 //!
 //! Sign convention: `F` is the force the device applies (positive work empties the observer), so the
-//! dissipating correction is `F' = F - a v`. (DESIGN 8.2 writes `F + a v` with the opposite sign of
-//! `F`; the two agree.)
+//! dissipating correction is `F' = F - a v`. (Papers that take `F` as the force on the device
+//! write `F + a v`; the two agree.)
 
 /// TDPA settings.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -59,7 +59,7 @@ impl SplitProbe {
 }
 
 /// What both halves share: the tank and its probes, the exact work accounting, and the passivity
-/// layer (DESIGN 8.1 steps 1-4 and 6 are the same on each side).
+/// layer (the per-tick steps of docs/passivity.md are the same on each side).
 #[derive(Debug)]
 struct SideEnergy {
     tank: EnergyTank,

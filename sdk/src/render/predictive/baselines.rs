@@ -1,4 +1,4 @@
-//! The baselines the predictive pipeline is compared with (DESIGN.md 8.5). Direct force feedback is
+//! The baselines the predictive pipeline is compared with (docs/predictive.md). Direct force feedback is
 //! [`crate::render::direct`]; here is the spring-based adaptor.
 //!
 //! Spring-based adaptor: `F_m[k] = F_s[k] + K1[k] (x_m[k] - x_s[k])` with the raw delayed slave force
@@ -56,7 +56,6 @@ pub struct SpringAdaptorMaster {
     config: SpringAdaptorConfig,
     normal: Vec3,
     force_lp: LowPass<f64>,
-    position_lp: LowPass<Vec3>,
     k1_lp: LowPass<f64>,
     latch: ContactLatch,
     /// The latest slave position (m) and force (N) received.
@@ -81,7 +80,6 @@ impl SpringAdaptorMaster {
         Ok(SpringAdaptorMaster {
             normal: config.normal.normalize(),
             force_lp: LowPass::butterworth(config.cutoff_hz, dt)?,
-            position_lp: LowPass::butterworth(config.cutoff_hz, dt)?,
             k1_lp: LowPass::butterworth(config.cutoff_hz, dt)?,
             latch: ContactLatch::new(config.contact_threshold, config.release_threshold)?,
             slave: None,
@@ -123,12 +121,12 @@ impl SpringAdaptorMaster {
         let _ = self
             .force_lp
             .set_dt(dt)
-            .and_then(|()| self.position_lp.set_dt(dt))
             .and_then(|()| self.k1_lp.set_dt(dt));
         let n = self.normal;
         let f_filtered = self.force_lp.step(f_s.dot(n));
-        let x_filtered = self.position_lp.step(x_s);
-        self.latch.update(t, f_filtered, x_filtered);
+        // The filtered force detects the contact; K1 compares raw positions and forces, so the
+        // contact records the raw ones of the latching sample.
+        self.latch.update_at(t, f_filtered, x_s, f_s.dot(n));
         let raw = match self.latch.contact() {
             Some(c) => {
                 let depth = -(x_s - c.point).dot(n);
@@ -259,5 +257,29 @@ mod tests {
             tick(&mut b, 10.0 + i as f64 * 5e-3, 0.01, Some((0.01, 0.0)));
         }
         assert!(!b.in_contact() && b.k1() == 0.0);
+    }
+
+    /// A fast approach (20 mm/s) onto a linear 0.2 N/mm surface at z = 0, then a hold 2 mm deep:
+    /// K1 is the secant from the latched contact to the slave's raw position and force, so it must
+    /// come out as the surface's stiffness. Latching the 5 Hz-filtered position (which lags the
+    /// raw one by about 0.6 mm at this speed) against the raw depth gave K1 = 179 N/m here.
+    #[test]
+    fn k1_is_the_secant_stiffness_after_a_fast_approach() {
+        let dt = 5e-3;
+        let mut a = SpringAdaptorMaster::new(SpringAdaptorConfig::default(), dt).unwrap();
+        let mut t = 0.0;
+        let mut depth: f64 = -0.002;
+        while depth < 0.002 {
+            let f = 200.0 * depth.max(0.0);
+            tick(&mut a, t, -depth, Some((-depth, f)));
+            depth += 0.020 * dt;
+            t += dt;
+        }
+        for _ in 0..400 {
+            tick(&mut a, t, -0.002, Some((-0.002, 0.4)));
+            t += dt;
+        }
+        assert!(a.in_contact());
+        assert!((a.k1() - 200.0).abs() < 2.0, "K1 = {}", a.k1());
     }
 }

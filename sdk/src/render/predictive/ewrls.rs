@@ -1,6 +1,6 @@
 //! Exponentially weighted recursive least squares (EWRLS), generic over the number of parameters.
 //!
-//! Per accepted sample (DESIGN.md 8.4), with exponential forgetting:
+//! Per accepted sample (docs/predictive.md), with exponential forgetting:
 //! ```text
 //! e = y - phi^T theta;  g = P phi / (lambda + phi^T P phi);  theta += g e;  P = (P - g phi^T P) / lambda
 //! ```

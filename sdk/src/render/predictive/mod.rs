@@ -1,9 +1,10 @@
-//! The predictive pipeline (Batty et al., Sensors 2022; DESIGN.md 8.4-8.5): the slave estimates a
+//! The predictive pipeline (Batty et al., Sensors 2022; docs/predictive.md): the slave estimates a
 //! contact model online and sends its parameters; the master renders the model at its own position
 //! and velocity every tick, so the channel delay is out of the force loop.
 //!
 //! - Slave half ([`PredictiveSlave`]): follows the delayed master position like
-//!   [`DirectSlave`]; filters its own position, velocity and measured force (5 Hz Butterworth),
+//!   [`DirectSlave`]; filters its own position and measured force (5 Hz Butterworth; the velocity is
+//!   the difference of the filtered position, so all three carry the same lag),
 //!   latches the contact point when the filtered force first exceeds 0.05 N, updates an EWRLS
 //!   estimate of a [`KelvinVoigt`] or [`HuntCrossley`] model on every sample that passes the gate
 //!   (indentation > 0.1 mm and force > 0.1 N), and sends every tick a `SlaveState` and a

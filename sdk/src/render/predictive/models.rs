@@ -1,5 +1,5 @@
 //! Contact models and the slave-side estimator: Kelvin-Voigt and log-linearised Hunt-Crossley
-//! (DESIGN.md 8.4), contact-point latching, gating, filters.
+//! (docs/predictive.md), contact-point latching, gating, filters.
 //!
 //! Units: the estimator works in N, mm and mm/s inside (the published initial values are in mm, and
 //! `P0 = I` is a weak prior only there; in metres the prior dominates for seconds) and takes and
@@ -116,7 +116,7 @@ pub trait ContactModel<const N: usize>: Debug + Clone + Copy + Send + 'static {
     /// Which model.
     const KIND: ModelKind;
 
-    /// The initial estimate theta0 (mm units), from DESIGN.md 8.4.
+    /// The initial estimate theta0 (mm units), as in docs/predictive.md.
     fn theta0() -> SVector<f64, N>;
 
     /// The regression `(phi, y)` of a sample at indentation `x` (mm), rate `v` (mm/s) and force `f`
@@ -197,9 +197,10 @@ pub struct ContactLatch {
 /// A latched contact.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Contact {
-    /// The filtered position at the latching tick (m).
+    /// The position at the latching tick (m), as given to the latch (filtered for the estimator, raw
+    /// for the spring adaptor: each compares it with the positions it uses).
     pub point: Vec3,
-    /// The filtered force at the latching tick (N).
+    /// The force at the latching tick (N), likewise.
     pub force: f64,
     /// When it latched (s).
     pub t: f64,
@@ -234,8 +235,15 @@ impl ContactLatch {
     /// One sample of the filtered force (N) and filtered position (m) at time `t` (s).
     #[inline]
     pub fn update(&mut self, t: f64, force: f64, position: Vec3) -> LatchEvent {
+        self.update_at(t, force, position, force)
+    }
+
+    /// One sample: the filtered force `detector` (N) decides; the contact records `position` (m)
+    /// and `force` (N) of this sample, in whatever filtering the caller compares them with.
+    #[inline]
+    pub fn update_at(&mut self, t: f64, detector: f64, position: Vec3, force: f64) -> LatchEvent {
         match self.contact {
-            None if force > self.threshold => {
+            None if detector > self.threshold => {
                 self.contact = Some(Contact {
                     point: position,
                     force,
@@ -243,7 +251,7 @@ impl ContactLatch {
                 });
                 LatchEvent::Latched
             }
-            Some(_) if force.is_nan() || force < self.release => {
+            Some(_) if detector.is_nan() || detector < self.release => {
                 self.contact = None;
                 LatchEvent::Released
             }
