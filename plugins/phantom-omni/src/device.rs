@@ -1,8 +1,8 @@
 //! [`OmniDevice`]: a Phantom Omni driven through OpenHaptics HD, bridged to the haptix servo loop.
 
-use std::ffi::{CString, c_void};
+use std::ffi::{CString, c_uint, c_void};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU32, AtomicU64, Ordering, fence};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU8, AtomicU32, AtomicU64, Ordering, fence};
 use std::time::{Duration, Instant};
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
@@ -56,15 +56,77 @@ impl<const N: usize> Seq<N> {
     }
 }
 
+/// The HD call that raised a latched fault, for the message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+enum Call {
+    None = 0,
+    BeginFrame,
+    ReadState,
+    SetForce,
+    Enable,
+    Disable,
+    EndFrame,
+    CheckCalibration,
+    UpdateCalibration,
+    Panic,
+}
+
+impl Call {
+    fn from_u8(v: u8) -> Call {
+        [
+            Call::None,
+            Call::BeginFrame,
+            Call::ReadState,
+            Call::SetForce,
+            Call::Enable,
+            Call::Disable,
+            Call::EndFrame,
+            Call::CheckCalibration,
+            Call::UpdateCalibration,
+            Call::Panic,
+        ]
+        .get(v as usize)
+        .copied()
+        .unwrap_or(Call::None)
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Call::None => "HD",
+            Call::BeginFrame => "hdBeginFrame",
+            Call::ReadState => "reading HD_CURRENT_POSITION/VELOCITY/BUTTONS",
+            Call::SetForce => "hdSetDoublev(HD_CURRENT_FORCE)",
+            Call::Enable => "hdEnable(HD_FORCE_OUTPUT)",
+            Call::Disable => "hdDisable(HD_FORCE_OUTPUT)",
+            Call::EndFrame => "hdEndFrame",
+            Call::CheckCalibration => "hdCheckCalibration",
+            Call::UpdateCalibration => "hdUpdateCalibration",
+            Call::Panic => "the servo callback",
+        }
+    }
+}
+
+/// `calibration` before the servo callback has checked it.
+const CALIBRATION_PENDING: u32 = 0;
+/// `calibration` when checking it raised an HD error (latched as the fault).
+const CALIBRATION_FAILED: u32 = u32::MAX;
+
 /// What the HD servo callback and the haptix servo thread share.
 struct Shared {
     hd: Hd,
     handle: hd::Hhd,
     epoch: Instant,
     watchdog_ns: u64,
+    /// The style for `hdUpdateCalibration`, and the result of the callback's calibration check
+    /// (an `HD_CALIBRATION_*` code, or `CALIBRATION_PENDING` / `CALIBRATION_FAILED`).
+    calibration_style: c_uint,
+    calibration: AtomicU32,
     /// The force to render (N), written by `exchange`.
     command: Seq<3>,
-    /// When `exchange` last fed a command (ns since `epoch`).
+    /// The watchdog is armed by the first `exchange` after `start`, then fed by each one (ns since
+    /// `epoch`): a slow first tick is not a silent servo loop.
+    armed: AtomicBool,
     fed_ns: AtomicU64,
     /// Position (m), velocity (m/s), force sent (N), written by the callback.
     state: Seq<9>,
@@ -75,9 +137,11 @@ struct Shared {
     enabled: AtomicBool,
     shutdown: AtomicBool,
     shutdown_ack: AtomicBool,
-    /// The first HD error seen in a frame (0 = none) and its internal code; latches zero force.
+    /// The first HD error since `start` (0 = none), its internal code and the call that raised it;
+    /// it latches zero force with output off.
     fault_code: AtomicU32,
     fault_internal: AtomicI32,
+    fault_call: AtomicU8,
     watchdog_fired: AtomicBool,
 }
 
@@ -86,34 +150,104 @@ impl Shared {
         self.epoch.elapsed().as_nanos() as u64
     }
 
-    /// One HD frame, on the HD scheduler thread. Never allocates or blocks.
+    fn faulted(&self) -> bool {
+        self.fault_code.load(Ordering::Acquire) != 0
+    }
+
+    /// Records the first fault; later ones are consequences.
+    fn latch(&self, call: Call, e: ErrorInfo) {
+        if self
+            .fault_code
+            .compare_exchange(0, e.error_code, Ordering::AcqRel, Ordering::Acquire)
+            .is_ok()
+        {
+            self.fault_internal
+                .store(e.internal_error_code, Ordering::Release);
+            self.fault_call.store(call as u8, Ordering::Release);
+        }
+    }
+
+    /// Checks the call just made: pops its errors and latches the first. True when it failed.
+    fn failed(&self, call: Call) -> bool {
+        match self.hd.take_error() {
+            Some(e) => {
+                self.latch(call, e);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Force output off now, in or out of a frame (the API Reference puts no frame rule on
+    /// hdDisable), after a fault.
+    fn output_off_now(&self) {
+        if self.enabled.swap(false, Ordering::AcqRel) {
+            // SAFETY: `void hdDisable(HDenum)` with HD_FORCE_OUTPUT on the initialised device.
+            unsafe { (self.hd.disable)(hd::HD_FORCE_OUTPUT) };
+            let _ = self.hd.take_error();
+        }
+    }
+
+    /// The calibration check, inside the frame (as OpenHaptics' calibration sample checks it in a
+    /// scheduler callback's frame): `hdCheckCalibration`, and `hdUpdateCalibration` with the
+    /// device's style when it says `HD_CALIBRATION_NEEDS_UPDATE` (API Reference,
+    /// hdUpdateCalibration), then the check again.
+    fn calibrate(&self) {
+        let hd = &self.hd;
+        // SAFETY: `HDenum hdCheckCalibration(void)` on the current device.
+        let mut status = unsafe { (hd.check_calibration)() };
+        if self.failed(Call::CheckCalibration) {
+            self.calibration
+                .store(CALIBRATION_FAILED, Ordering::Release);
+            return;
+        }
+        if status == hd::HD_CALIBRATION_NEEDS_UPDATE {
+            // SAFETY: `void hdUpdateCalibration(HDenum)` with a style the device reports.
+            unsafe { (hd.update_calibration)(self.calibration_style) };
+            if self.failed(Call::UpdateCalibration) {
+                self.calibration
+                    .store(CALIBRATION_FAILED, Ordering::Release);
+                return;
+            }
+            // SAFETY: as above.
+            status = unsafe { (hd.check_calibration)() };
+            if self.failed(Call::CheckCalibration) {
+                self.calibration
+                    .store(CALIBRATION_FAILED, Ordering::Release);
+                return;
+            }
+        }
+        self.calibration.store(status, Ordering::Release);
+    }
+
+    /// One HD frame, on the HD scheduler thread. Never allocates or blocks. Every call is checked
+    /// as it is made; a failed `hdBeginFrame` opens no frame, so nothing is set and output goes off.
     fn frame(&self) {
         let hd = &self.hd;
-        // SAFETY: `void hdMakeCurrentDevice(HHD)` and `void hdBeginFrame(HHD)` with the handle of
-        // the initialised device.
-        unsafe {
-            (hd.make_current_device)(self.handle);
-            (hd.begin_frame)(self.handle);
+        // SAFETY: `void hdBeginFrame(HHD)` with the initialised device's handle; it makes the
+        // device current (API Reference, hdBeginFrame).
+        unsafe { (hd.begin_frame)(self.handle) };
+        if self.failed(Call::BeginFrame) {
+            self.output_off_now();
+            if self.shutdown.load(Ordering::Acquire) {
+                self.shutdown_ack.store(true, Ordering::Release);
+            }
+            return;
+        }
+        if self.calibration.load(Ordering::Acquire) == CALIBRATION_PENDING {
+            self.calibrate();
         }
         let p: [f64; 3] = hd.get_doubles(hd::HD_CURRENT_POSITION);
         let v: [f64; 3] = hd.get_doubles(hd::HD_CURRENT_VELOCITY);
         let buttons = hd.get_int(hd::HD_CURRENT_BUTTONS);
-        let want = self.run.load(Ordering::Acquire)
+        let read_ok = !self.failed(Call::ReadState);
+        let want = read_ok
+            && self.run.load(Ordering::Acquire)
             && !self.shutdown.load(Ordering::Acquire)
-            && self.fault_code.load(Ordering::Acquire) == 0;
-        if want != self.enabled.load(Ordering::Relaxed) {
-            // SAFETY: `void hdEnable(HDenum)` / `hdDisable` with HD_FORCE_OUTPUT, inside a frame.
-            unsafe {
-                if want {
-                    (hd.enable)(hd::HD_FORCE_OUTPUT)
-                } else {
-                    (hd.disable)(hd::HD_FORCE_OUTPUT)
-                }
-            };
-            self.enabled.store(want, Ordering::Release);
-        }
+            && !self.faulted();
         let mut f = if want { self.command.read() } else { [0.0; 3] };
         if want
+            && self.armed.load(Ordering::Acquire)
             && self
                 .now_ns()
                 .saturating_sub(self.fed_ns.load(Ordering::Acquire))
@@ -124,19 +258,27 @@ impl Shared {
         }
         // SAFETY: `void hdSetDoublev(HDenum, const HDdouble*)`; HD_CURRENT_FORCE takes 3 doubles.
         unsafe { (hd.set_doublev)(hd::HD_CURRENT_FORCE, f.as_ptr()) };
+        let set_ok = !self.failed(Call::SetForce);
+        // Output follows `want` after the force is set, so turning it off follows a zero force.
+        let want = want && set_ok;
+        if want != self.enabled.load(Ordering::Relaxed) {
+            if want {
+                // SAFETY: `void hdEnable(HDenum)` with HD_FORCE_OUTPUT, inside the frame.
+                unsafe { (hd.enable)(hd::HD_FORCE_OUTPUT) };
+                if !self.failed(Call::Enable) {
+                    self.enabled.store(true, Ordering::Release);
+                }
+            } else {
+                // SAFETY: `void hdDisable(HDenum)` with HD_FORCE_OUTPUT, inside the frame.
+                unsafe { (hd.disable)(hd::HD_FORCE_OUTPUT) };
+                self.enabled.store(false, Ordering::Release);
+                self.failed(Call::Disable);
+            }
+        }
         // SAFETY: `void hdEndFrame(HHD)`, closing the frame begun above.
         unsafe { (hd.end_frame)(self.handle) };
-        for _ in 0..16 {
-            // SAFETY: `HDErrorInfo hdGetError(void)`.
-            let e = unsafe { (hd.get_error)() };
-            if e.error_code == hd::HD_SUCCESS {
-                break;
-            }
-            if self.fault_code.load(Ordering::Relaxed) == 0 {
-                self.fault_internal
-                    .store(e.internal_error_code, Ordering::Relaxed);
-                self.fault_code.store(e.error_code, Ordering::Release);
-            }
+        if self.failed(Call::EndFrame) {
+            self.output_off_now();
         }
         self.state.write([
             mm_to_m(p[0]),
@@ -155,6 +297,24 @@ impl Shared {
             self.shutdown_ack.store(true, Ordering::Release);
         }
     }
+
+    /// The latched fault in the user's words, or `None`.
+    fn fault_message(&self) -> Option<String> {
+        let code = self.fault_code.load(Ordering::Acquire);
+        if code == 0 {
+            return None;
+        }
+        let call = Call::from_u8(self.fault_call.load(Ordering::Acquire));
+        if call == Call::Panic {
+            return Some("the HD servo callback panicked (a haptix bug)".into());
+        }
+        let e = ErrorInfo {
+            error_code: code,
+            internal_error_code: self.fault_internal.load(Ordering::Acquire),
+            h_hd: self.handle,
+        };
+        Some(self.hd.describe(call.name(), &e))
+    }
 }
 
 /// The asynchronous servo callback given to `hdScheduleAsynchronous`.
@@ -163,18 +323,42 @@ unsafe extern "C" fn servo_callback(data: *mut c_void) -> hd::CallbackCode {
         return hd::HD_CALLBACK_DONE;
     }
     // SAFETY: `data` is the device's boxed `Shared`, which lives until after `hdStopScheduler` and
-    // `hdUnschedule` have returned (OmniDevice::shutdown), so it is valid whenever HD calls us.
+    // `hdUnschedule` have returned (Opening / OmniDevice::shutdown), so it is valid whenever HD
+    // calls us.
     let shared = unsafe { &*(data as *const Shared) };
     if std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| shared.frame())).is_err() {
-        // Never unwind into HD; latch zero force (the next frame disables output).
-        shared.fault_code.store(u32::MAX, Ordering::Release);
+        // Never unwind into HD; latch zero force with output off.
+        shared.latch(
+            Call::Panic,
+            ErrorInfo {
+                error_code: u32::MAX,
+                internal_error_code: 0,
+                h_hd: shared.handle,
+            },
+        );
+        shared.output_off_now();
     }
     hd::HD_CALLBACK_CONTINUE
 }
 
-/// Library files with a device open in this process: HD's scheduler and current device are
-/// process-wide, so one device per HD library instance.
+/// Library files with a device open in this process: HD's scheduler is process-wide (API
+/// Reference, hdStartScheduler: "there is only one scheduler"), and each device here starts and
+/// stops it, so one device per HD library instance.
 static OPEN: Mutex<Vec<String>> = Mutex::new(Vec::new());
+
+/// Whether this process has a device open through the HD library file `path`.
+pub(crate) fn is_open(path: &str) -> bool {
+    OPEN.lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .iter()
+        .any(|k| k == path)
+}
+
+fn release(key: &str) {
+    OPEN.lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .retain(|k| k != key);
+}
 
 fn wait_until(timeout: Duration, f: impl Fn() -> bool) -> bool {
     let end = Instant::now() + timeout;
@@ -187,23 +371,62 @@ fn wait_until(timeout: Duration, f: impl Fn() -> bool) -> bool {
     f()
 }
 
+/// What `open` has done so far; dropped before it completes, it undoes it in reverse order
+/// (`hdStopScheduler`, `hdUnschedule`, `hdDisableDevice`; API Reference, hdDisableDevice example).
+struct Opening {
+    hd: Hd,
+    handle: hd::Hhd,
+    scheduled: Option<hd::SchedulerHandle>,
+    started: bool,
+}
+
+impl Opening {
+    fn undo(&mut self) {
+        let hd = &self.hd;
+        if std::mem::take(&mut self.started) {
+            // SAFETY: `void hdStopScheduler(void)`; no callback runs after it returns.
+            unsafe { (hd.stop_scheduler)() };
+            let _ = hd.take_error();
+        }
+        if let Some(s) = self.scheduled.take() {
+            // SAFETY: `void hdUnschedule(HDSchedulerHandle)` with the handle scheduled here.
+            unsafe { (hd.unschedule)(s) };
+            let _ = hd.take_error();
+        }
+        if self.handle != hd::HD_INVALID_HANDLE {
+            // SAFETY: `void hdDisableDevice(HHD)` on the handle initialised here.
+            unsafe { (hd.disable_device)(self.handle) };
+            let _ = hd.take_error();
+            self.handle = hd::HD_INVALID_HANDLE;
+        }
+    }
+}
+
+impl Drop for Opening {
+    fn drop(&mut self) {
+        self.undo();
+    }
+}
+
 /// A Phantom Omni opened through OpenHaptics HD.
 ///
 /// HD's own scheduler runs the servo: `open` schedules an asynchronous callback
 /// (`hdScheduleAsynchronous`, returning `HD_CALLBACK_CONTINUE`) and starts the scheduler. Each HD
 /// tick the callback runs one frame — `hdBeginFrame`, `HD_CURRENT_POSITION` (mm),
 /// `HD_CURRENT_VELOCITY` (mm/s), `HD_CURRENT_BUTTONS`, `hdSetDoublev(HD_CURRENT_FORCE)` (N),
-/// `hdEndFrame`, then drains `hdGetError` — and trades values with `exchange` through lock-free
-/// sequence locks. `start` / `stop` ask the callback to `hdEnable` / `hdDisable(HD_FORCE_OUTPUT)`.
-/// If `exchange` stops feeding commands for `watchdog_ms`, the callback sends zero force.
-/// Closing: zero force and output off in a last frame, `hdStopScheduler`, `hdUnschedule`,
-/// `hdDisableDevice`.
+/// `hdEnable` / `hdDisable(HD_FORCE_OUTPUT)` when `start` / `stop` asked, `hdEndFrame` — checking
+/// `hdGetError` after each call, and trades values with `exchange` through lock-free sequence
+/// locks. If `exchange` stops feeding commands for `watchdog_ms` (counted from the first exchange
+/// after `start`), the callback sends zero force. Closing: zero force and output off in a last
+/// frame, `hdStopScheduler`, `hdUnschedule`, `hdDisableDevice`.
 pub struct OmniDevice {
     shared: Box<Shared>,
     scheduled: hd::SchedulerHandle,
     info: DeviceInfo,
     cfg: OmniConfig,
     status: DeviceStatus,
+    /// Why the device is latched faulted (the message each later `exchange` repeats).
+    fault: Option<String>,
     dt: f64,
     ticks: u64,
     force: Vec3,
@@ -223,12 +446,6 @@ impl std::fmt::Debug for OmniDevice {
     }
 }
 
-fn first_error(hd: &Hd) -> Option<String> {
-    let errs: Vec<ErrorInfo> = hd.drain_errors();
-    // The most recent error is first; report the oldest, the cause.
-    errs.last().map(|e| hd.describe(e))
-}
-
 impl OmniDevice {
     /// Opens device `device_id`: `""`/`"default"` is `HD_DEFAULT_DEVICE`; anything else is the name
     /// of a device configuration (e.g. `"Default PHANToM"`) set up with PHANToM Configuration.
@@ -241,28 +458,16 @@ impl OmniDevice {
             if open.contains(&key) {
                 return Err(Error::Unsupported(format!(
                     "phantom-omni: a device is already open through {key} in this process \
-                     (OpenHaptics' scheduler is process-wide: one Omni per process)"
+                     (OpenHaptics has one scheduler per process: one Omni per process)"
                 )));
             }
             open.push(key.clone());
         }
-        let release = |key: &str| {
-            OPEN.lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .retain(|k| k != key)
-        };
-        match Self::init(device_id, cfg, lib, key.clone()) {
-            Ok(d) => Ok(d),
-            Err(e) => {
-                release(&key);
-                Err(e)
-            }
-        }
+        Self::init(device_id, cfg, lib, key.clone()).inspect_err(|_| release(&key))
     }
 
     fn init(device_id: &str, cfg: &OmniConfig, lib: HdLibrary, key: String) -> Result<OmniDevice> {
         let hd = lib.hd;
-        hd.drain_errors();
         let name = match device_id {
             "" | "default" => None,
             n => Some(
@@ -273,79 +478,106 @@ impl OmniDevice {
         let shown = name.as_ref().map_or("HD_DEFAULT_DEVICE".to_owned(), |n| {
             format!("\"{}\"", n.to_string_lossy())
         });
+        let id = if device_id.is_empty() {
+            "default".to_owned()
+        } else {
+            device_id.to_owned()
+        };
+        let fail = |message: String| Error::Device {
+            device: id.clone(),
+            message: format!("phantom-omni: {message}"),
+        };
+
+        // 1. hdInitDevice.
         // SAFETY: `HHD hdInitDevice(HDstring)`; NULL is HD_DEFAULT_DEVICE, else a live C string.
         let handle =
             unsafe { (hd.init_device)(name.as_ref().map_or(std::ptr::null(), |n| n.as_ptr())) };
-        let err = first_error(&hd);
-        if handle == hd::HD_INVALID_HANDLE || err.is_some() {
-            if handle != hd::HD_INVALID_HANDLE {
-                // SAFETY: `void hdDisableDevice(HHD)` on the handle just returned.
-                unsafe { (hd.disable_device)(handle) };
-            }
+        let mut opening = Opening {
+            hd,
+            handle,
+            scheduled: None,
+            started: false,
+        };
+        if let Some(e) = hd.take_error() {
+            let call = format!("hdInitDevice({shown})");
             return Err(Error::NotFound(format!(
-                "phantom-omni: hdInitDevice({shown}) with {} failed: {}. Check that the Omni is \
-                 plugged in and powered, the FireWire device permissions (docs/devices.md) and the \
-                 device's PHANToM Configuration",
+                "phantom-omni: opening the Omni with {}: {}",
                 lib.path,
-                err.unwrap_or_else(|| "HD_INVALID_HANDLE".into())
+                hd.describe(&call, &e)
             )));
         }
-        let fail = |message: String| {
-            // SAFETY: `void hdDisableDevice(HHD)` on the initialised handle.
-            unsafe { (hd.disable_device)(handle) };
-            hd.drain_errors();
-            Error::Device {
-                device: device_id.to_owned(),
-                message,
+        if handle == hd::HD_INVALID_HANDLE {
+            opening.handle = hd::HD_INVALID_HANDLE;
+            return Err(Error::NotFound(format!(
+                "phantom-omni: hdInitDevice({shown}) with {} returned HD_INVALID_HANDLE without an \
+                 error",
+                lib.path
+            )));
+        }
+
+        // 2. Forces off until `start`: HD enables most capabilities by default (API Reference,
+        // hdEnable), and forces go live when the scheduler starts (hdStartScheduler).
+        // SAFETY: `void hdDisable(HDenum)` with HD_FORCE_OUTPUT on the device just initialised.
+        unsafe { (hd.disable)(hd::HD_FORCE_OUTPUT) };
+        if let Some(e) = hd.take_error() {
+            return Err(fail(hd.describe("hdDisable(HD_FORCE_OUTPUT)", &e)));
+        }
+
+        // 3. Identity and limits, each checked as read.
+        let string = |param: c_uint, call: &str, required: bool| -> Result<String> {
+            let v = hd.get_string(param);
+            match hd.take_error() {
+                // Older devices and drivers lack some strings: HD_INVALID_ENUM for those.
+                Some(e) if !required && e.error_code == hd::HD_INVALID_ENUM => Ok(String::new()),
+                Some(e) => Err(fail(hd.describe(call, &e))),
+                None => Ok(v.unwrap_or_default()),
             }
         };
-        let model = hd.get_string(hd::HD_DEVICE_MODEL_TYPE);
-        let serial = hd.get_string(hd::HD_DEVICE_SERIAL_NUMBER);
+        let vendor = string(hd::HD_DEVICE_VENDOR, "hdGetString(HD_DEVICE_VENDOR)", true)?;
+        let model = string(
+            hd::HD_DEVICE_MODEL_TYPE,
+            "hdGetString(HD_DEVICE_MODEL_TYPE)",
+            true,
+        )?;
+        let serial = string(
+            hd::HD_DEVICE_SERIAL_NUMBER,
+            "hdGetString(HD_DEVICE_SERIAL_NUMBER)",
+            false,
+        )?;
         let [continuous] = hd.get_doubles::<1>(hd::HD_NOMINAL_MAX_CONTINUOUS_FORCE);
+        if let Some(e) = hd.take_error() {
+            return Err(fail(
+                hd.describe("hdGetDoublev(HD_NOMINAL_MAX_CONTINUOUS_FORCE)", &e),
+            ));
+        }
         let ws = hd.get_doubles::<6>(hd::HD_USABLE_WORKSPACE_DIMENSIONS);
-        if let Some(e) = first_error(&hd) {
-            return Err(fail(format!(
-                "phantom-omni: reading the device's properties: {e}"
-            )));
+        if let Some(e) = hd.take_error() {
+            return Err(fail(
+                hd.describe("hdGetDoublev(HD_USABLE_WORKSPACE_DIMENSIONS)", &e),
+            ));
         }
-        // Calibration (hdCheckCalibration / hdUpdateCalibration with the device's style).
-        // SAFETY: `HDenum hdCheckCalibration(void)`.
-        let mut calibration = unsafe { (hd.check_calibration)() };
-        if calibration == hd::HD_CALIBRATION_NEEDS_UPDATE {
-            let styles = hd.get_int(hd::HD_CALIBRATION_STYLE);
-            let style = [
-                hd::HD_CALIBRATION_AUTO,
-                hd::HD_CALIBRATION_INKWELL,
-                hd::HD_CALIBRATION_ENCODER_RESET,
-            ]
-            .into_iter()
-            .find(|s| styles & s != 0)
-            .unwrap_or(hd::HD_CALIBRATION_INKWELL);
-            // SAFETY: `void hdUpdateCalibration(HDenum)` with a style the device supports.
-            unsafe { (hd.update_calibration)(style as u32) };
-            // SAFETY: as above.
-            calibration = unsafe { (hd.check_calibration)() };
-        }
-        match calibration {
-            hd::HD_CALIBRATION_OK => {}
-            hd::HD_CALIBRATION_NEEDS_MANUAL_INPUT => {
-                return Err(fail(
-                    "phantom-omni: the Omni needs calibrating: put the stylus into the inkwell and \
-                     open it again (HD_CALIBRATION_NEEDS_MANUAL_INPUT)"
-                        .into(),
-                ));
-            }
-            other => {
-                return Err(fail(format!(
-                    "phantom-omni: calibration did not complete (hdCheckCalibration = {other:#x})"
-                )));
-            }
+        let styles = hd.get_int(hd::HD_CALIBRATION_STYLE);
+        if let Some(e) = hd.take_error() {
+            return Err(fail(hd.describe("hdGetIntegerv(HD_CALIBRATION_STYLE)", &e)));
         }
         if !(continuous.is_finite() && continuous > 0.0) {
             return Err(fail(format!(
-                "phantom-omni: HD_NOMINAL_MAX_CONTINUOUS_FORCE is {continuous} N"
+                "the Omni reports HD_NOMINAL_MAX_CONTINUOUS_FORCE = {continuous} N"
             )));
         }
+        // The preference of OpenHaptics' calibration sample: auto, then inkwell, then encoder reset.
+        let Some(style) = [
+            hd::HD_CALIBRATION_AUTO,
+            hd::HD_CALIBRATION_INKWELL,
+            hd::HD_CALIBRATION_ENCODER_RESET,
+        ]
+        .into_iter()
+        .find(|s| styles & s != 0) else {
+            return Err(fail(format!(
+                "the Omni reports no calibration style it supports (HD_CALIBRATION_STYLE = \
+                 {styles:#x})"
+            )));
+        };
         let max_force = cfg.max_force.map_or(continuous, |m| m.min(continuous));
         let min = Vec3::new(ws[0], ws[1], ws[2]) * 1e-3;
         let max = Vec3::new(ws[3], ws[4], ws[5]) * 1e-3;
@@ -354,12 +586,17 @@ impl OmniDevice {
         } else {
             Aabb::centered(Vec3::new(0.08, 0.06, 0.035))
         };
+
+        // Declared before the steps that hand it to HD, so that it outlives their undoing.
         let shared = Box::new(Shared {
             hd,
             handle,
             epoch: Instant::now(),
             watchdog_ns: (cfg.watchdog_ms * 1e6) as u64,
+            calibration_style: style as c_uint,
+            calibration: AtomicU32::new(CALIBRATION_PENDING),
             command: Seq::new(),
+            armed: AtomicBool::new(false),
             fed_ns: AtomicU64::new(0),
             state: Seq::new(),
             buttons: AtomicU32::new(0),
@@ -370,8 +607,13 @@ impl OmniDevice {
             shutdown_ack: AtomicBool::new(false),
             fault_code: AtomicU32::new(0),
             fault_internal: AtomicI32::new(0),
+            fault_call: AtomicU8::new(Call::None as u8),
             watchdog_fired: AtomicBool::new(false),
         });
+        // `opening` was declared before `shared`; move it after so that it drops first.
+        let mut opening = opening;
+
+        // 4. The servo callback.
         let data = &*shared as *const Shared as *mut c_void;
         // SAFETY: `HDSchedulerHandle hdScheduleAsynchronous(HDSchedulerCallback, void*, HDushort)`;
         // the callback has the HDSchedulerCallback signature and `data` outlives the schedule.
@@ -382,33 +624,76 @@ impl OmniDevice {
                 hd::HD_DEFAULT_SCHEDULER_PRIORITY,
             )
         };
+        if let Some(e) = hd.take_error() {
+            return Err(fail(hd.describe("hdScheduleAsynchronous", &e)));
+        }
+        opening.scheduled = Some(scheduled);
+
+        // 5. The scheduler.
         // SAFETY: `void hdStartScheduler(void)`.
         unsafe { (hd.start_scheduler)() };
-        let id = if device_id.is_empty() {
-            "default".to_owned()
-        } else {
-            device_id.to_owned()
-        };
-        let mut dev = OmniDevice {
+        if let Some(e) = hd.take_error() {
+            return Err(fail(hd.describe("hdStartScheduler", &e)));
+        }
+        opening.started = true;
+
+        // 6. Calibration, checked by the callback in its first frame.
+        let sh = &*shared;
+        if !wait_until(Duration::from_millis(1000), || {
+            sh.calibration.load(Ordering::Acquire) != CALIBRATION_PENDING
+        }) {
+            return Err(Error::Timeout(format!(
+                "phantom-omni: the HD scheduler ran no servo frame within 1 s of hdStartScheduler \
+                 ({})",
+                lib.path
+            )));
+        }
+        match sh.calibration.load(Ordering::Acquire) {
+            hd::HD_CALIBRATION_OK => {}
+            CALIBRATION_FAILED => {
+                let m = sh.fault_message().unwrap_or_default();
+                return Err(fail(format!("calibrating: {m}")));
+            }
+            hd::HD_CALIBRATION_NEEDS_MANUAL_INPUT => {
+                return Err(fail(
+                    "the Omni needs calibrating: put the stylus into the inkwell and open it again \
+                     (hdCheckCalibration returned HD_CALIBRATION_NEEDS_MANUAL_INPUT)"
+                        .into(),
+                ));
+            }
+            other => {
+                return Err(fail(format!(
+                    "calibration did not complete (hdCheckCalibration returned {other:#x} after \
+                     hdUpdateCalibration({style}))"
+                )));
+            }
+        }
+        if let Some(m) = sh.fault_message() {
+            return Err(fail(m));
+        }
+        // Done: from here OmniDevice::shutdown undoes it.
+        opening.started = false;
+        opening.scheduled = None;
+        opening.handle = hd::HD_INVALID_HANDLE;
+        drop(opening);
+
+        let name = format!(
+            "{} ({})",
+            if model.is_empty() {
+                "Phantom Omni"
+            } else {
+                &model
+            },
+            id
+        );
+        Ok(OmniDevice {
             shared,
             scheduled,
             info: DeviceInfo {
-                id: id.clone(),
-                name: format!(
-                    "{} ({})",
-                    if model.is_empty() {
-                        "Phantom Omni"
-                    } else {
-                        &model
-                    },
-                    id
-                ),
-                vendor: "SensAble / 3D Systems".into(),
-                model: if model.is_empty() {
-                    "PHANToM Omni".into()
-                } else {
-                    model
-                },
+                id,
+                name,
+                vendor,
+                model,
                 serial,
                 roles: Roles::MASTER,
                 capabilities: Capabilities::FORCE_OUTPUT | Capabilities::BUTTONS,
@@ -422,31 +707,14 @@ impl OmniDevice {
             },
             cfg: cfg.clone(),
             status: DeviceStatus::Idle,
+            fault: None,
             dt: 1e-3,
             ticks: 0,
             force: Vec3::ZERO,
             closed: false,
             key,
             lib,
-        };
-        if let Some(e) = first_error(&hd) {
-            dev.shutdown();
-            return Err(Error::Device {
-                device: id,
-                message: format!("phantom-omni: starting the HD scheduler: {e}"),
-            });
-        }
-        let sh = &dev.shared;
-        if !wait_until(Duration::from_millis(500), || {
-            sh.frames.load(Ordering::Acquire) > 0
-        }) {
-            dev.shutdown();
-            return Err(Error::Timeout(format!(
-                "phantom-omni: the HD scheduler ran no servo frame within 500 ms ({})",
-                dev.lib.path
-            )));
-        }
-        Ok(dev)
+        })
     }
 
     /// The HD library file in use.
@@ -459,51 +727,66 @@ impl OmniDevice {
         self.shared.frames.load(Ordering::Acquire)
     }
 
-    fn fault_message(&self) -> Option<String> {
-        let code = self.shared.fault_code.load(Ordering::Acquire);
-        if code == 0 {
-            return None;
+    /// Closes the device (as dropping it does) and returns the first HD error of the close
+    /// sequence, if any.
+    pub fn close(mut self) -> Result<()> {
+        match self.shutdown() {
+            None => Ok(()),
+            Some(m) => Err(Error::Device {
+                device: self.info.id.clone(),
+                message: m,
+            }),
         }
-        if code == u32::MAX {
-            return Some("the servo callback panicked".into());
-        }
-        let e = ErrorInfo {
-            error_code: code,
-            internal_error_code: self.shared.fault_internal.load(Ordering::Relaxed),
-            h_hd: self.shared.handle,
-        };
-        Some(format!(
-            "the device reported {}",
-            self.shared.hd.describe(&e)
-        ))
     }
 
     /// Zero force and output off in a last frame, then `hdStopScheduler`, `hdUnschedule`,
-    /// `hdDisableDevice`.
-    fn shutdown(&mut self) {
+    /// `hdDisableDevice` (API Reference, hdDisableDevice: "after the scheduler has been stopped and
+    /// all scheduler callbacks unscheduled"), each checked; the first error, described.
+    fn shutdown(&mut self) -> Option<String> {
         if self.closed {
-            return;
+            return None;
         }
         self.closed = true;
         let sh = &self.shared;
         sh.command.write([0.0; 3]);
         sh.run.store(false, Ordering::Release);
         sh.shutdown.store(true, Ordering::Release);
+        // A stuck scheduler does not hold the close up for more than this.
         wait_until(Duration::from_millis(200), || {
             sh.shutdown_ack.load(Ordering::Acquire) && !sh.enabled.load(Ordering::Acquire)
         });
         let hd = &self.lib.hd;
-        // SAFETY: the HD shutdown calls on the device this struct initialised, in the order of the
-        // OpenHaptics examples; after hdStopScheduler returns, the callback no longer runs.
-        unsafe {
-            (hd.stop_scheduler)();
-            (hd.unschedule)(self.scheduled);
-            (hd.disable_device)(self.shared.handle);
+        let mut first: Option<String> = None;
+        let mut check = |call: &str| {
+            if let Some(e) = hd.take_error()
+                && first.is_none()
+            {
+                first = Some(hd.describe(call, &e));
+            }
+        };
+        // SAFETY: `void hdStopScheduler(void)`; after it returns the callback no longer runs.
+        unsafe { (hd.stop_scheduler)() };
+        check("hdStopScheduler");
+        // SAFETY: `void hdUnschedule(HDSchedulerHandle)` with the callback scheduled at open.
+        unsafe { (hd.unschedule)(self.scheduled) };
+        check("hdUnschedule");
+        // SAFETY: `void hdDisableDevice(HHD)` on the device initialised at open.
+        unsafe { (hd.disable_device)(self.shared.handle) };
+        check("hdDisableDevice");
+        release(&self.key);
+        first
+    }
+
+    /// Latches the device faulted with `reason` and returns the error for it.
+    fn fault(&mut self, reason: String) -> Error {
+        self.status = DeviceStatus::Faulted;
+        self.force = Vec3::ZERO;
+        self.shared.command.write([0.0; 3]);
+        self.fault = Some(reason.clone());
+        Error::Faulted {
+            device: self.info.id.clone(),
+            reason,
         }
-        hd.drain_errors();
-        OPEN.lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .retain(|k| *k != self.key);
     }
 }
 
@@ -518,26 +801,28 @@ impl Device for OmniDevice {
         }
         self.dt = 1.0 / servo_rate_hz;
         self.force = Vec3::ZERO;
+        self.fault = None;
         let sh = &self.shared;
         sh.command.write([0.0; 3]);
-        sh.fault_code.store(0, Ordering::Release);
+        sh.armed.store(false, Ordering::Release);
         sh.watchdog_fired.store(false, Ordering::Release);
-        sh.fed_ns.store(sh.now_ns(), Ordering::Release);
+        sh.fault_call.store(Call::None as u8, Ordering::Release);
+        sh.fault_code.store(0, Ordering::Release);
         sh.run.store(true, Ordering::Release);
         let on = wait_until(Duration::from_millis(500), || {
-            sh.enabled.load(Ordering::Acquire) || sh.fault_code.load(Ordering::Acquire) != 0
+            sh.enabled.load(Ordering::Acquire) || sh.faulted()
         });
-        if let Some(m) = self.fault_message() {
-            self.shared.run.store(false, Ordering::Release);
+        if let Some(m) = sh.fault_message() {
+            sh.run.store(false, Ordering::Release);
             return Err(Error::Device {
                 device: self.info.id.clone(),
-                message: format!("phantom-omni: enabling force output: {m}"),
+                message: format!("enabling force output: {m}"),
             });
         }
         if !on {
-            self.shared.run.store(false, Ordering::Release);
+            sh.run.store(false, Ordering::Release);
             return Err(Error::Timeout(
-                "phantom-omni: the servo callback did not enable force output within 500 ms".into(),
+                "the HD servo callback did not enable force output within 500 ms".into(),
             ));
         }
         self.status = DeviceStatus::Running;
@@ -554,8 +839,7 @@ impl Device for OmniDevice {
             !sh.enabled.load(Ordering::Acquire)
         }) {
             return Err(Error::Timeout(
-                "phantom-omni: the servo callback did not disable force output within 200 ms"
-                    .into(),
+                "the HD servo callback did not disable force output within 200 ms".into(),
             ));
         }
         Ok(())
@@ -587,28 +871,26 @@ impl Master for OmniDevice {
                 sh.command.write([0.0; 3]);
                 return Err(Error::Faulted {
                     device: self.info.id.clone(),
-                    reason: "phantom-omni: latched; stop and start again".into(),
+                    reason: format!(
+                        "{}; stop and start the device again",
+                        self.fault.as_deref().unwrap_or("latched")
+                    ),
                 });
             }
         }
-        if let Some(m) = self.fault_message() {
-            self.status = DeviceStatus::Faulted;
-            self.force = Vec3::ZERO;
-            self.shared.command.write([0.0; 3]);
-            return Err(Error::Faulted {
-                device: self.info.id.clone(),
-                reason: format!("phantom-omni: {m}; forces are off"),
-            });
+        if let Some(m) = sh.fault_message() {
+            return Err(self.fault(format!("{m}; forces are off")));
         }
         if let Some(c) = command {
             self.force = clamp_norm(c.force, self.info.limits.max_force);
             sh.command.write(self.force.to_array());
         }
         sh.fed_ns.store(sh.now_ns(), Ordering::Release);
+        sh.armed.store(true, Ordering::Release);
         if sh.watchdog_fired.swap(false, Ordering::AcqRel) {
             return Err(Error::Timeout(format!(
-                "phantom-omni: the servo loop sent no force for more than {} ms; the HD servo \
-                 callback zeroed the force until it did",
+                "the servo loop sent no force for more than {} ms; the HD servo callback zeroed \
+                 the force until it did",
                 self.cfg.watchdog_ms
             )));
         }
@@ -627,6 +909,6 @@ impl Master for OmniDevice {
 
 impl Drop for OmniDevice {
     fn drop(&mut self) {
-        self.shutdown();
+        let _ = self.shutdown();
     }
 }

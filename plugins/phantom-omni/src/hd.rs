@@ -47,6 +47,8 @@ pub struct ErrorInfo {
 
 /// `HD_SUCCESS`.
 pub const HD_SUCCESS: c_uint = 0x0000;
+/// `HD_INVALID_ENUM`.
+pub const HD_INVALID_ENUM: c_uint = 0x0100;
 /// `HD_EXCEEDED_MAX_FORCE`.
 pub const HD_EXCEEDED_MAX_FORCE: c_uint = 0x0201;
 /// `HD_COMM_ERROR`.
@@ -59,6 +61,8 @@ pub const HD_CURRENT_POSITION: c_uint = 0x2050;
 pub const HD_CURRENT_VELOCITY: c_uint = 0x2051;
 /// `HD_DEVICE_MODEL_TYPE` (string).
 pub const HD_DEVICE_MODEL_TYPE: c_uint = 0x2501;
+/// `HD_DEVICE_VENDOR` (string).
+pub const HD_DEVICE_VENDOR: c_uint = 0x2503;
 /// `HD_DEVICE_SERIAL_NUMBER` (string).
 pub const HD_DEVICE_SERIAL_NUMBER: c_uint = 0x2504;
 /// `HD_USABLE_WORKSPACE_DIMENSIONS` (6 doubles, mm: min x y z, max x y z).
@@ -100,7 +104,6 @@ pub const HD_DEFAULT_SCHEDULER_PRIORITY: c_ushort = u16::MAX / 2;
 pub(crate) struct Hd {
     pub init_device: unsafe extern "C" fn(*const c_char) -> Hhd,
     pub disable_device: unsafe extern "C" fn(Hhd),
-    pub make_current_device: unsafe extern "C" fn(Hhd),
     pub begin_frame: unsafe extern "C" fn(Hhd),
     pub end_frame: unsafe extern "C" fn(Hhd),
     pub get_doublev: unsafe extern "C" fn(c_uint, *mut c_double),
@@ -170,7 +173,6 @@ impl HdLibrary {
         let hd = Hd {
             init_device: sym!("hdInitDevice"),
             disable_device: sym!("hdDisableDevice"),
-            make_current_device: sym!("hdMakeCurrentDevice"),
             begin_frame: sym!("hdBeginFrame"),
             end_frame: sym!("hdEndFrame"),
             get_doublev: sym!("hdGetDoublev"),
@@ -225,24 +227,58 @@ pub fn error_name(code: c_uint) -> &'static str {
     }
 }
 
+/// What an HD error means for the user, in their words (the cause, and what to do when there is
+/// something to do). The codes are those of hdDefines.h, "Error codes"; the meanings follow their
+/// names and the API Reference's error lists.
+pub fn user_words(code: c_uint) -> &'static str {
+    match code {
+        0x0100..=0x0104 => {
+            "OpenHaptics refused a call (a haptix bug, or an OpenHaptics version haptix does not know)"
+        }
+        0x0200 => "the Omni's motors are too warm: let them cool down",
+        0x0201 => "the force exceeded what the Omni can give, so the device cut it",
+        0x0202 => "the force changed too fast for the Omni (its force impulse limit)",
+        0x0203 => "the stylus moved faster than the Omni's velocity limit",
+        0x0204 => "the Omni reported a force error",
+        0x0300 => {
+            "the Omni did not respond or reported a fault: check that it is plugged in, powered \
+             and configured (PHANToM Configuration)"
+        }
+        0x0301 => "the Omni is already in use, by this or another program",
+        0x0302 => {
+            "communication with the Omni failed: check the FireWire cable, the Omni's power and \
+             the Phantom Device Drivers"
+        }
+        0x0303 => {
+            "the Omni's communication is misconfigured: check its device configuration \
+             (PHANToM Configuration)"
+        }
+        0x0304 => "OpenHaptics' servo loop could not start or keep its timer",
+        0x0400..=0x0402 => "a haptic frame was begun or ended out of turn (a haptix bug)",
+        0x0500 | 0x0501 => "OpenHaptics' scheduler refused the servo callback",
+        0x0600 => "the OpenHaptics license is not valid",
+        _ => "OpenHaptics reported an error it does not name",
+    }
+}
+
 impl Hd {
-    /// Pops the error stack until it is empty; the errors, most recent first. Allocates only when
-    /// there are errors. `[main]`
-    pub(crate) fn drain_errors(&self) -> Vec<ErrorInfo> {
-        let mut out = Vec::new();
+    /// Pops the error stack until it is empty and returns the oldest error of the lot (the one
+    /// that caused the others; hdGetError returns the most recent first). Never allocates.
+    pub(crate) fn take_error(&self) -> Option<ErrorInfo> {
+        let mut oldest = None;
         for _ in 0..64 {
             // SAFETY: `HDErrorInfo hdGetError(void)`.
             let e = unsafe { (self.get_error)() };
             if e.error_code == HD_SUCCESS {
                 break;
             }
-            out.push(e);
+            oldest = Some(e);
         }
-        out
+        oldest
     }
 
-    /// `"HD_COMM_ERROR (0x0302, internal 3): <hdGetErrorString>"`.
-    pub(crate) fn describe(&self, e: &ErrorInfo) -> String {
+    /// `"<user words> (<call> raised HD_COMM_ERROR 0x0302, internal code 3: <hdGetErrorString>)"`.
+    pub(crate) fn describe(&self, call: &str, e: &ErrorInfo) -> String {
         // SAFETY: `HDstring hdGetErrorString(HDerror)`: a static NUL-terminated string or NULL.
         let p = unsafe { (self.get_error_string)(e.error_code) };
         let text = if p.is_null() {
@@ -252,7 +288,8 @@ impl Hd {
             format!(": {}", unsafe { CStr::from_ptr(p) }.to_string_lossy())
         };
         format!(
-            "{} ({:#06x}, internal {}){text}",
+            "{} ({call} raised {} {:#06x}, internal code {}{text})",
+            user_words(e.error_code),
             error_name(e.error_code),
             e.error_code,
             e.internal_error_code
@@ -274,14 +311,15 @@ impl Hd {
         v
     }
 
-    pub(crate) fn get_string(&self, param: c_uint) -> String {
+    /// The string, or `None` when HD returns NULL.
+    pub(crate) fn get_string(&self, param: c_uint) -> Option<String> {
         // SAFETY: `HDstring hdGetString(HDenum)`: a NUL-terminated string owned by HD, or NULL.
         let p = unsafe { (self.get_string)(param) };
         if p.is_null() {
-            String::new()
+            None
         } else {
             // SAFETY: non-NULL and NUL-terminated; copied at once.
-            unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
+            Some(unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned())
         }
     }
 }

@@ -15,9 +15,11 @@
 //! schedules one asynchronous callback (`hdScheduleAsynchronous`, `HD_CALLBACK_CONTINUE`) that runs a
 //! frame per HD tick, and bridges it to the haptix loop through lock-free sequence locks: `exchange`
 //! publishes the force and reads the latest frame's position, velocity and buttons without blocking.
-//! State and command are at most one HD tick (1 ms) apart. The callback keeps its own watchdog: if
-//! `exchange` stops feeding it for `watchdog_ms`, it renders zero force, and HD errors drained after
-//! each frame latch zero force until `start` again.
+//! State and command are at most one HD tick (1 ms) apart. The callback keeps its own watchdog,
+//! armed by the first `exchange` after `start`: if `exchange` stops feeding it for `watchdog_ms`, it
+//! renders zero force. Every HD call is checked (`hdGetError`) as it is made; an error latches zero
+//! force with output off until `start` again, and is reported in the user's words with its HD
+//! name, code and internal code. A frame whose `hdBeginFrame` failed sets nothing.
 //!
 //! The same code is linked into programs as a built-in ([`OmniPlugin`]) and built as the plugin file
 //! `libhaptix_phantom_omni_plugin.so` (crate `haptix-phantom-omni-plugin`). See `docs/devices.md` for
@@ -119,14 +121,22 @@ impl Plugin for OmniPlugin {
         env!("CARGO_PKG_VERSION")
     }
 
-    /// HD has no device enumeration (devices are named in PHANToM Configuration): with the library
-    /// present, this lists `default` (`HD_DEFAULT_DEVICE`) without initialising it; open any other
-    /// configured device by its configuration name.
+    /// HD has no device enumeration, and finding out whether an Omni answers takes `hdInitDevice`,
+    /// which claims the device (and, for a useful answer, the scheduler and a calibration). So
+    /// enumerating only loads the library and makes no HD call at all: it lists `default`
+    /// (`HD_DEFAULT_DEVICE`) and says that it was not probed, or that this process has it open.
+    /// Open any other configured device by its configuration name.
     fn enumerate(&self) -> Result<Vec<DeviceDescriptor>> {
-        hd::HdLibrary::load(None)?;
+        let lib = hd::HdLibrary::load(None)?;
+        let name = if device::is_open(&lib.path) {
+            "Phantom Omni (HD_DEFAULT_DEVICE; open in this process, not probed)"
+        } else {
+            "Phantom Omni (HD_DEFAULT_DEVICE; not probed: HD cannot list devices without \
+             initialising them)"
+        };
         Ok(vec![DeviceDescriptor {
             id: "default".into(),
-            name: "Phantom Omni (HD_DEFAULT_DEVICE)".into(),
+            name: name.into(),
             roles: Roles::MASTER,
         }])
     }

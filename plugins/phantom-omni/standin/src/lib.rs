@@ -1,35 +1,43 @@
 //! A test-only stand-in for OpenHaptics' HD library (`libHD.so`), so that the haptix Phantom Omni
 //! plugin is tested without the hardware, FireWire or the proprietary SDK.
 //!
-//! It exports the HD C symbols the plugin uses with the signatures of OpenHaptics 3.x (`hdDevice.h`,
-//! `hdScheduler.h`) and the numeric values of its `hdDefines.h` (error codes `HD_*` 0x0100..0x0600,
-//! parameters `HD_CURRENT_POSITION = 0x2050` in mm, `HD_CURRENT_VELOCITY = 0x2051` in mm/s,
-//! `HD_CURRENT_FORCE = 0x2700` in N, `HD_FORCE_OUTPUT = 0x4000`, calibration codes 0x5000..0x5002,
-//! `HD_INVALID_HANDLE = 0xFFFFFFFF`; `HD_CALLBACK_DONE = 0` / `CONTINUE = 1`). None of the SDK's code
-//! is used. Behaviour it follows:
+//! It exports the HD C symbols the plugin uses with the signatures of OpenHaptics 3.x (`HD/hdDevice.h`,
+//! `HD/hdScheduler.h`) and the values of its `HD/hdDefines.h` (3.00.66). None of the SDK's code is
+//! used. The rules it enforces, each with its source, are at the function that enforces it; in
+//! short:
 //!
-//! - `hdStartScheduler` starts a real scheduler thread that runs every scheduled asynchronous callback
-//!   once per millisecond (1 kHz) until it returns `HD_CALLBACK_DONE` or is unscheduled;
-//!   `hdStopScheduler` stops and joins it.
-//! - Frames: `hdSetDoublev(HD_CURRENT_FORCE)` and reads of `HD_CURRENT_*` outside
-//!   `hdBeginFrame`/`hdEndFrame` are errors (`HD_INVALID_OPERATION`); a nested begin is
-//!   `HD_ILLEGAL_BEGIN`, an end without begin `HD_ILLEGAL_END`. The force set in a frame reaches the
-//!   motors at `hdEndFrame`, only while `HD_FORCE_OUTPUT` is enabled.
-//! - Errors go on a stack; `hdGetError` pops the most recent first and returns `HD_SUCCESS` when empty.
-//! - A force above the nominal maximum (3.3 N) is `HD_EXCEEDED_MAX_FORCE` and is not applied.
-//! - The device's own safety: when no frame has ended for 50 ms, the motors are off.
+//! - `hdInitDevice` makes the device current; a second one is `HD_DEVICE_ALREADY_INITIATED`, no
+//!   device `HD_DEVICE_FAULT`. `hdDisableDevice` while the scheduler runs is refused.
+//! - Frames: `hdBeginFrame` snapshots the device state, `hdEndFrame` writes the frame's force. One
+//!   frame per device per scheduler tick (`HD_ILLEGAL_BEGIN` for a second one while
+//!   `HD_ONE_FRAME_LIMIT` is on); frames may nest; an end without a begin is `HD_ILLEGAL_END`.
+//!   `hdSetDoublev(HD_CURRENT_FORCE)` outside a frame is an error; reading `HD_CURRENT_*` outside
+//!   a frame gives the last frame's state.
+//! - Errors go on a stack; `hdGetError` pops the most recent first and returns `HD_SUCCESS` when
+//!   empty.
+//! - Calibration: `hdCheckCalibration` returns `HD_CALIBRATION_OK` / `_NEEDS_UPDATE` /
+//!   `_NEEDS_MANUAL_INPUT`; `hdUpdateCalibration` with a style the device lacks is `HD_DEVICE_FAULT`.
+//! - Scheduler: `hdStartScheduler` needs an initialised device (else `HD_TIMER_ERROR`); one scheduler
+//!   per process; `hdUnschedule` of an unknown handle is `HD_INVALID_OPERATION`.
+//! - `HD_FORCE_OUTPUT` is on after `hdInitDevice` (most capabilities are on by default); forces reach
+//!   the motors only while it is on. A force above the nominal maximum (3.3 N) is
+//!   `HD_EXCEEDED_MAX_FORCE` and is not applied. When no frame has ended for 50 ms, the motors are
+//!   off (the device's own safety).
 //!
-//! Behind the symbols: a point-mass model of an Omni stylus (45 g, 0.2 N s/m, a box workspace in
-//! mm), optionally with an operator's hand. The `standin_hd_*` functions are the test's control panel:
-//! device presence, calibration state, injected faults, the applied force, and the call log.
+//! Behind the symbols: a real 1 kHz scheduler thread and a point-mass model of an Omni stylus (45 g,
+//! 0.2 N s/m, a box workspace in mm), optionally held by an operator's hand. The `standin_hd_*`
+//! functions are the test's control panel: device presence, calibration state and styles, the
+//! identity strings, injected faults (any call can be made to raise a given HD error), the applied
+//! force, and the call log.
 //!
 //! The call log is kept in memory (`standin_hd_log`) and, when `HAPTIX_STANDIN_HD_LOG_FILE` names a
 //! file at the first HD call, appended to that file too: the same line per call, written with one
 //! `write(2)` on an `O_APPEND` descriptor, so a test that kills the process with a signal still reads
-//! every call made before it.
+//! every call made before it. A call that raised an error has ` -> HD_NAME` at the end of its line;
+//! `hdGetError` is logged only when it returns an error (`hdGetError = HD_NAME`).
 
 use std::collections::VecDeque;
-use std::ffi::{CStr, c_char, c_double, c_int, c_uint, c_ulong, c_ushort, c_void};
+use std::ffi::{CStr, CString, c_char, c_double, c_int, c_uint, c_ulong, c_ushort, c_void};
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -54,22 +62,36 @@ pub struct HDErrorInfo {
     pub h_hd: Hhd,
 }
 
+// hdDefines.h, "Error codes".
 const HD_SUCCESS: c_uint = 0x0000;
 const HD_INVALID_ENUM: c_uint = 0x0100;
 const HD_INVALID_VALUE: c_uint = 0x0101;
 const HD_INVALID_OPERATION: c_uint = 0x0102;
+const HD_INVALID_INPUT_TYPE: c_uint = 0x0103;
 const HD_BAD_HANDLE: c_uint = 0x0104;
+const HD_WARM_MOTORS: c_uint = 0x0200;
 const HD_EXCEEDED_MAX_FORCE: c_uint = 0x0201;
+const HD_EXCEEDED_MAX_FORCE_IMPULSE: c_uint = 0x0202;
+const HD_EXCEEDED_MAX_VELOCITY: c_uint = 0x0203;
+const HD_FORCE_ERROR: c_uint = 0x0204;
 const HD_DEVICE_FAULT: c_uint = 0x0300;
 const HD_DEVICE_ALREADY_INITIATED: c_uint = 0x0301;
 const HD_COMM_ERROR: c_uint = 0x0302;
+const HD_COMM_CONFIG_ERROR: c_uint = 0x0303;
+const HD_TIMER_ERROR: c_uint = 0x0304;
 const HD_ILLEGAL_BEGIN: c_uint = 0x0400;
 const HD_ILLEGAL_END: c_uint = 0x0401;
+const HD_FRAME_ERROR: c_uint = 0x0402;
+const HD_INVALID_PRIORITY: c_uint = 0x0500;
+const HD_SCHEDULER_FULL: c_uint = 0x0501;
+const HD_INVALID_LICENSE: c_uint = 0x0600;
 
+// hdDefines.h, "Get parameter options" and "Set parameter options".
 const HD_CURRENT_BUTTONS: HDenum = 0x2000;
 const HD_CURRENT_POSITION: HDenum = 0x2050;
 const HD_CURRENT_VELOCITY: HDenum = 0x2051;
 const HD_DEVICE_MODEL_TYPE: HDenum = 0x2501;
+const HD_DEVICE_DRIVER_VERSION: HDenum = 0x2502;
 const HD_DEVICE_VENDOR: HDenum = 0x2503;
 const HD_DEVICE_SERIAL_NUMBER: HDenum = 0x2504;
 const HD_USABLE_WORKSPACE_DIMENSIONS: HDenum = 0x2551;
@@ -78,7 +100,10 @@ const HD_UPDATE_RATE: HDenum = 0x2600;
 const HD_NOMINAL_MAX_FORCE: HDenum = 0x2603;
 const HD_NOMINAL_MAX_CONTINUOUS_FORCE: HDenum = 0x2604;
 const HD_CURRENT_FORCE: HDenum = 0x2700;
+// hdDefines.h, "Enable/Disable capabilities".
 const HD_FORCE_OUTPUT: HDenum = 0x4000;
+const HD_ONE_FRAME_LIMIT: HDenum = 0x4004;
+// hdDefines.h, "Calibration return values" and "Calibration styles".
 const HD_CALIBRATION_OK: HDenum = 0x5000;
 const HD_CALIBRATION_NEEDS_UPDATE: HDenum = 0x5001;
 const HD_CALIBRATION_NEEDS_MANUAL_INPUT: HDenum = 0x5002;
@@ -90,7 +115,8 @@ const HD_CALLBACK_CONTINUE: HDCallbackCode = 1;
 pub const INJECT_CLEAR: c_int = 0;
 /// No device: `hdInitDevice` fails with `HD_DEVICE_FAULT`.
 pub const INJECT_MISSING: c_int = 1;
-/// Communication fails: every frame end pushes `HD_COMM_ERROR` and nothing reaches the motors.
+/// Communication fails: every frame end pushes `HD_COMM_ERROR` (internal 3) and nothing reaches
+/// the motors.
 pub const INJECT_COMM: c_int = 2;
 /// The amplifiers see too much force: the next frame end pushes `HD_EXCEEDED_MAX_FORCE`.
 pub const INJECT_OVER_FORCE: c_int = 3;
@@ -102,6 +128,12 @@ const NOMINAL_CONTINUOUS_FORCE: f64 = 0.88;
 /// The Omni's usable workspace (mm): min x, y, z, max x, y, z.
 const WORKSPACE_MM: [f64; 6] = [-80.0, -60.0, -35.0, 80.0, 60.0, 35.0];
 const SAFETY_TIMEOUT_S: f64 = 0.05;
+/// Asynchronous callbacks the scheduler holds at once; one more is `HD_SCHEDULER_FULL`.
+const MAX_CALLBACKS: usize = 32;
+/// Lines kept in memory; a long run keeps its latest calls (the close sequence included).
+const LOG_CAP: usize = 200_000;
+/// The variable naming a file that gets every logged call, one line each.
+const LOG_FILE_VAR: &str = "HAPTIX_STANDIN_HD_LOG_FILE";
 
 #[derive(Debug, Clone, Copy)]
 struct Hand {
@@ -117,14 +149,38 @@ struct Async {
     priority: c_ushort,
 }
 
+/// A call made to fail by [`standin_hd_fail`].
+#[derive(Debug)]
+struct Failure {
+    call: String,
+    code: c_uint,
+    internal: c_int,
+    /// Calls left to fail; negative: every call until cleared.
+    left: i64,
+}
+
 #[derive(Debug)]
 struct State {
     present: bool,
     calibration: HDenum,
+    styles: c_int,
+    vendor: Option<CString>,
+    model: Option<CString>,
+    serial: Option<CString>,
+    driver: Option<CString>,
     initialized: bool,
     handle: Hhd,
-    in_frame: bool,
+    /// Frame nesting depth (0: outside a frame).
+    depth: u32,
+    /// Scheduler ticks so far, and the tick in which the last outermost frame ended.
+    tick: u64,
+    completed_tick: Option<u64>,
+    one_frame_limit: bool,
     force_output: bool,
+    /// Position (mm), velocity (mm/s) and buttons as of the last `hdBeginFrame`.
+    snap_x: [f64; 3],
+    snap_v: [f64; 3],
+    snap_buttons: c_int,
     frame_force: [f64; 3],
     applied: [f64; 3],
     last_end: Option<Instant>,
@@ -135,11 +191,15 @@ struct State {
     errors: Vec<HDErrorInfo>,
     comm_error: bool,
     over_force: bool,
+    failures: Vec<Failure>,
     callbacks: Vec<Async>,
     next_handle: HDSchedulerHandle,
     scheduler: Option<(Arc<AtomicBool>, std::thread::JoinHandle<()>)>,
+    scheduler_thread: Option<std::thread::ThreadId>,
     frames: u64,
     log: VecDeque<String>,
+    /// The current call logged a line not yet in the log file.
+    unwritten: bool,
 }
 
 impl State {
@@ -147,10 +207,21 @@ impl State {
         State {
             present: true,
             calibration: HD_CALIBRATION_OK,
+            styles: HD_CALIBRATION_INKWELL,
+            vendor: Some(c"SensAble Technologies".into()),
+            model: Some(c"PHANToM Omni".into()),
+            serial: Some(c"11129900001".into()),
+            driver: Some(c"4.2.122".into()),
             initialized: false,
             handle: HD_INVALID_HANDLE,
-            in_frame: false,
+            depth: 0,
+            tick: 0,
+            completed_tick: None,
+            one_frame_limit: true,
             force_output: false,
+            snap_x: [0.0; 3],
+            snap_v: [0.0; 3],
+            snap_buttons: 0,
             frame_force: [0.0; 3],
             applied: [0.0; 3],
             last_end: None,
@@ -161,30 +232,58 @@ impl State {
             errors: Vec::new(),
             comm_error: false,
             over_force: false,
+            failures: Vec::new(),
             callbacks: Vec::new(),
             next_handle: 1,
             scheduler: None,
+            scheduler_thread: None,
             frames: 0,
             log: VecDeque::new(),
+            unwritten: false,
         }
     }
 
+    /// Pushes an error and marks the last log line with its name.
     fn push(&mut self, code: c_uint, internal: c_int) {
         self.errors.push(HDErrorInfo {
             error_code: code,
             internal_error_code: internal,
             h_hd: self.handle,
         });
+        if let Some(last) = self.log.back_mut() {
+            last.push_str(" -> ");
+            last.push_str(error_name(code));
+        }
     }
 
-    /// Records one call: in memory (the oldest lines dropped past `LOG_CAP`), and, when
-    /// `HAPTIX_STANDIN_HD_LOG_FILE` is set, appended to that file at once.
-    fn log(&mut self, s: String) {
-        log_to_file(&s);
+    /// Logs a call; if a failure was injected for it, raises that error and returns true (the call
+    /// then does nothing else).
+    fn enter(&mut self, line: String, call: &str) -> bool {
+        self.log_line(line);
+        let Some(i) = self.failures.iter().position(|f| f.call == call) else {
+            return false;
+        };
+        let f = &mut self.failures[i];
+        let (code, internal) = (f.code, f.internal);
+        if f.left > 0 {
+            f.left -= 1;
+            if f.left == 0 {
+                self.failures.remove(i);
+            }
+        }
+        self.push(code, internal);
+        true
+    }
+
+    /// Records one call: in memory (the oldest lines dropped past `LOG_CAP`) and in the log file.
+    /// The file gets the line when the next one comes or the call returns (see [`with`]), so that
+    /// an error's ` -> HD_NAME` is on it.
+    fn log_line(&mut self, s: String) {
         if self.log.len() >= LOG_CAP {
             self.log.pop_front();
         }
         self.log.push_back(s);
+        self.unwritten = true;
     }
 
     /// The force the motors give now (N): zero without output, or when frames stopped coming.
@@ -192,7 +291,7 @@ impl State {
         let fresh = self
             .last_end
             .is_some_and(|t| t.elapsed().as_secs_f64() < SAFETY_TIMEOUT_S);
-        if self.force_output && fresh {
+        if self.initialized && self.force_output && fresh {
             self.applied
         } else {
             [0.0; 3]
@@ -216,15 +315,86 @@ impl State {
             }
         }
     }
+
+    /// The device must be initialised and `h` its handle; else `HD_BAD_HANDLE`.
+    fn check_handle(&mut self, h: Hhd) -> bool {
+        if self.initialized && h == self.handle {
+            true
+        } else {
+            self.push(HD_BAD_HANDLE, 0);
+            false
+        }
+    }
+
+    /// Calls that act on the current device need one; else `HD_INVALID_OPERATION`.
+    fn need_device(&mut self) -> bool {
+        if self.initialized {
+            true
+        } else {
+            self.push(HD_INVALID_OPERATION, 0);
+            false
+        }
+    }
+}
+
+/// The name of an HD error code (hdDefines.h).
+fn error_name(code: c_uint) -> &'static str {
+    match code {
+        HD_SUCCESS => "HD_SUCCESS",
+        HD_INVALID_ENUM => "HD_INVALID_ENUM",
+        HD_INVALID_VALUE => "HD_INVALID_VALUE",
+        HD_INVALID_OPERATION => "HD_INVALID_OPERATION",
+        HD_INVALID_INPUT_TYPE => "HD_INVALID_INPUT_TYPE",
+        HD_BAD_HANDLE => "HD_BAD_HANDLE",
+        HD_WARM_MOTORS => "HD_WARM_MOTORS",
+        HD_EXCEEDED_MAX_FORCE => "HD_EXCEEDED_MAX_FORCE",
+        HD_EXCEEDED_MAX_FORCE_IMPULSE => "HD_EXCEEDED_MAX_FORCE_IMPULSE",
+        HD_EXCEEDED_MAX_VELOCITY => "HD_EXCEEDED_MAX_VELOCITY",
+        HD_FORCE_ERROR => "HD_FORCE_ERROR",
+        HD_DEVICE_FAULT => "HD_DEVICE_FAULT",
+        HD_DEVICE_ALREADY_INITIATED => "HD_DEVICE_ALREADY_INITIATED",
+        HD_COMM_ERROR => "HD_COMM_ERROR",
+        HD_COMM_CONFIG_ERROR => "HD_COMM_CONFIG_ERROR",
+        HD_TIMER_ERROR => "HD_TIMER_ERROR",
+        HD_ILLEGAL_BEGIN => "HD_ILLEGAL_BEGIN",
+        HD_ILLEGAL_END => "HD_ILLEGAL_END",
+        HD_FRAME_ERROR => "HD_FRAME_ERROR",
+        HD_INVALID_PRIORITY => "HD_INVALID_PRIORITY",
+        HD_SCHEDULER_FULL => "HD_SCHEDULER_FULL",
+        HD_INVALID_LICENSE => "HD_INVALID_LICENSE",
+        _ => "HD_UNKNOWN_ERROR",
+    }
+}
+
+/// The name of a parameter or capability, for the log.
+fn param_name(p: HDenum) -> String {
+    match p {
+        HD_CURRENT_BUTTONS => "HD_CURRENT_BUTTONS".into(),
+        HD_CURRENT_POSITION => "HD_CURRENT_POSITION".into(),
+        HD_CURRENT_VELOCITY => "HD_CURRENT_VELOCITY".into(),
+        HD_CURRENT_FORCE => "HD_CURRENT_FORCE".into(),
+        HD_DEVICE_MODEL_TYPE => "HD_DEVICE_MODEL_TYPE".into(),
+        HD_DEVICE_DRIVER_VERSION => "HD_DEVICE_DRIVER_VERSION".into(),
+        HD_DEVICE_VENDOR => "HD_DEVICE_VENDOR".into(),
+        HD_DEVICE_SERIAL_NUMBER => "HD_DEVICE_SERIAL_NUMBER".into(),
+        HD_USABLE_WORKSPACE_DIMENSIONS => "HD_USABLE_WORKSPACE_DIMENSIONS".into(),
+        HD_CALIBRATION_STYLE => "HD_CALIBRATION_STYLE".into(),
+        HD_UPDATE_RATE => "HD_UPDATE_RATE".into(),
+        HD_NOMINAL_MAX_FORCE => "HD_NOMINAL_MAX_FORCE".into(),
+        HD_NOMINAL_MAX_CONTINUOUS_FORCE => "HD_NOMINAL_MAX_CONTINUOUS_FORCE".into(),
+        other => format!("{other:#x}"),
+    }
+}
+
+/// `HD_CURRENT_*` device state, snapshotted at `hdBeginFrame`.
+fn current_param(p: HDenum) -> bool {
+    matches!(
+        p,
+        HD_CURRENT_BUTTONS | HD_CURRENT_POSITION | HD_CURRENT_VELOCITY | HD_CURRENT_FORCE
+    )
 }
 
 static STATE: Mutex<Option<State>> = Mutex::new(None);
-
-/// Lines kept in memory; a long run keeps its latest calls (the close sequence included).
-const LOG_CAP: usize = 200_000;
-
-/// The variable naming a file that gets every logged call, one line each.
-const LOG_FILE_VAR: &str = "HAPTIX_STANDIN_HD_LOG_FILE";
 
 /// The log file, opened at the first call with `O_APPEND` (std's append mode) and no user-space
 /// buffer: each line is one `write(2)`, so it is in the file even when a signal kills the process
@@ -246,11 +416,20 @@ fn log_to_file(line: &str) {
     }
 }
 
-/// Runs `f` on the library state, never letting a panic unwind into C.
+/// Runs `f` on the library state, never letting a panic unwind into C; the call's log line goes
+/// to the log file when it returns.
 fn with<R>(fallback: R, f: impl FnOnce(&mut State) -> R) -> R {
     let mut guard = STATE.lock().unwrap_or_else(|e| e.into_inner());
     let state = guard.get_or_insert_with(State::new);
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(state))).unwrap_or(fallback)
+    state.unwritten = false;
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(&mut *state)))
+        .unwrap_or(fallback);
+    if state.unwritten
+        && let Some(line) = state.log.back()
+    {
+        log_to_file(line);
+    }
+    r
 }
 
 fn scheduler_loop(stop: Arc<AtomicBool>) {
@@ -259,7 +438,9 @@ fn scheduler_loop(stop: Arc<AtomicBool>) {
     while !stop.load(Ordering::Acquire) {
         // The callbacks run without the state lock held: they call back into the API.
         let due: Vec<(HDSchedulerHandle, HDSchedulerCallback, usize)> = with(Vec::new(), |s| {
+            s.tick += 1;
             s.step(1e-3);
+            // hdScheduleAsynchronous: "higher priority means run first".
             s.callbacks.sort_by_key(|a| std::cmp::Reverse(a.priority));
             s.callbacks
                 .iter()
@@ -267,6 +448,10 @@ fn scheduler_loop(stop: Arc<AtomicBool>) {
                 .collect()
         });
         for (handle, cb, data) in due {
+            // hdUnschedule may have removed it since the snapshot.
+            if !with(false, |s| s.callbacks.iter().any(|a| a.handle == handle)) {
+                continue;
+            }
             // SAFETY: the callback and its data were given to hdScheduleAsynchronous by the client,
             // which keeps them valid until it unschedules them or stops the scheduler.
             let code = unsafe { cb(data as *mut c_void) };
@@ -288,7 +473,11 @@ fn scheduler_loop(stop: Arc<AtomicBool>) {
 // ---------------------------------------------------------------------------------------------
 // The HD API.
 
-/// `Hhd hdInitDevice(HDstring pConfigName)`: NULL (`HD_DEFAULT_DEVICE`) or a configuration name.
+/// `HHD hdInitDevice(HDstring pConfigName)`: NULL (`HD_DEFAULT_DEVICE`) or a configuration name.
+///
+/// API Reference, hdInitDevice: "Initializes the device. If successful, this returns a handle to the
+/// device and sets the device as the current device"; errors `HD_DEVICE_ALREADY_INITIATED` (already
+/// initialised) and `HD_DEVICE_FAULT` (could not be initiated, e.g. an unknown name).
 ///
 /// # Safety
 /// `name` is NULL or a NUL-terminated string.
@@ -303,7 +492,9 @@ pub unsafe extern "C" fn hdInitDevice(name: *const c_char) -> Hhd {
             .into_owned()
     };
     with(HD_INVALID_HANDLE, |s| {
-        s.log(format!("hdInitDevice({name})"));
+        if s.enter(format!("hdInitDevice({name})"), "hdInitDevice") {
+            return HD_INVALID_HANDLE;
+        }
         if !s.present || !(name == "HD_DEFAULT_DEVICE" || name == "Default PHANToM") {
             s.push(HD_DEVICE_FAULT, -1);
             return HD_INVALID_HANDLE;
@@ -314,78 +505,124 @@ pub unsafe extern "C" fn hdInitDevice(name: *const c_char) -> Hhd {
         }
         s.initialized = true;
         s.handle = 1;
+        // API Reference, hdEnable: capabilities "are typically related to safety mechanisms, most are
+        // on by default"; hdStartScheduler: forces are enabled when the scheduler starts. So output
+        // is modelled as on: a client that wants forces off until later must say so.
+        s.force_output = true;
+        s.one_frame_limit = true;
+        s.depth = 0;
+        s.completed_tick = None;
+        s.applied = [0.0; 3];
         s.handle
     })
 }
 
-/// `void hdDisableDevice(Hhd hHD)`.
+/// `void hdDisableDevice(HHD hHD)`.
+///
+/// API Reference, hdDisableDevice: "Disables a device. The handle should not be used afterward";
+/// typically the last call, after the scheduler has been stopped and the callbacks unscheduled
+/// (its example: `hdStopScheduler`, `hdUnschedule`, `hdDisableDevice`). The stand-in refuses it
+/// while the scheduler runs (`HD_INVALID_OPERATION`; the reference names no error for this).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdDisableDevice(h: Hhd) {
     with((), |s| {
-        s.log(format!("hdDisableDevice({h})"));
-        if !s.initialized || h != s.handle {
-            s.push(HD_BAD_HANDLE, 0);
+        if s.enter(format!("hdDisableDevice({h})"), "hdDisableDevice") || !s.check_handle(h) {
+            return;
+        }
+        if s.scheduler.is_some() {
+            s.push(HD_INVALID_OPERATION, 0);
             return;
         }
         s.initialized = false;
         s.force_output = false;
         s.applied = [0.0; 3];
+        s.depth = 0;
         s.handle = HD_INVALID_HANDLE;
     })
 }
 
-/// `void hdMakeCurrentDevice(Hhd hHD)`.
+/// `void hdMakeCurrentDevice(HHD hHD)`: `HD_BAD_HANDLE` unless `hHD` is an initialised device.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdMakeCurrentDevice(h: Hhd) {
     with((), |s| {
-        if !s.initialized || h != s.handle {
-            s.push(HD_BAD_HANDLE, 0);
+        if !s.enter(format!("hdMakeCurrentDevice({h})"), "hdMakeCurrentDevice") {
+            s.check_handle(h);
         }
     })
 }
 
-/// `void hdBeginFrame(Hhd hHD)`.
+/// `HHD hdGetCurrentDevice(void)`: `HD_INVALID_HANDLE` when there is none.
+#[unsafe(no_mangle)]
+pub extern "C" fn hdGetCurrentDevice() -> Hhd {
+    with(HD_INVALID_HANDLE, |s| {
+        s.log_line("hdGetCurrentDevice".into());
+        s.handle
+    })
+}
+
+/// `void hdBeginFrame(HHD hHD)`: snapshots the device state for the frame.
+///
+/// API Reference, hdBeginFrame: "Begins a haptics frame, which is a block of code within which the
+/// device state is guaranteed to be consistent"; "only one frame is allowed per device per
+/// scheduler tick unless HD_ONE_FRAME_LIMIT is disabled. However, frames for the same device can be
+/// nested within a scheduler tick"; error `HD_ILLEGAL_BEGIN` "if a frame was already completed for
+/// the current device within the current scheduler tick". A begin that raised an error opens no
+/// frame (nothing may be set until the next successful one).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdBeginFrame(h: Hhd) {
     with((), |s| {
-        s.log("hdBeginFrame".into());
-        if !s.initialized || h != s.handle {
-            s.push(HD_BAD_HANDLE, 0);
-        } else if s.in_frame {
-            s.push(HD_ILLEGAL_BEGIN, 0);
-        } else {
-            s.in_frame = true;
-            s.frame_force = s.applied;
+        if s.enter(format!("hdBeginFrame({h})"), "hdBeginFrame") || !s.check_handle(h) {
+            return;
         }
+        if s.depth > 0 {
+            s.depth += 1;
+            return;
+        }
+        if s.one_frame_limit && s.completed_tick == Some(s.tick) {
+            s.push(HD_ILLEGAL_BEGIN, 0);
+            return;
+        }
+        s.depth = 1;
+        s.snap_x = s.x_mm;
+        s.snap_v = s.v_mm;
+        s.snap_buttons = s.buttons;
+        s.frame_force = s.applied;
     })
 }
 
-/// `void hdEndFrame(Hhd hHD)`: the frame's force goes to the motors.
+/// `void hdEndFrame(HHD hHD)`: the frame's force goes to the motors (while `HD_FORCE_OUTPUT` is on).
+///
+/// API Reference, hdEndFrame: "Ends a haptics frame. Causes forces and other states to be written to
+/// the device"; error `HD_ILLEGAL_END` "if this call is not paired correctly with an hdBeginFrame()
+/// of the same device handle". Injected: `HD_COMM_ERROR` (nothing written) and
+/// `HD_EXCEEDED_MAX_FORCE` above the nominal maximum force (the force is not applied).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdEndFrame(h: Hhd) {
     with((), |s| {
-        s.log("hdEndFrame".into());
-        if !s.initialized || h != s.handle {
-            s.push(HD_BAD_HANDLE, 0);
+        if s.enter(format!("hdEndFrame({h})"), "hdEndFrame") || !s.check_handle(h) {
             return;
         }
-        if !s.in_frame {
+        if s.depth == 0 {
             s.push(HD_ILLEGAL_END, 0);
             return;
         }
-        s.in_frame = false;
+        s.depth -= 1;
+        if s.depth > 0 {
+            return;
+        }
+        s.completed_tick = Some(s.tick);
         s.frames += 1;
         if s.comm_error {
-            s.push(HD_COMM_ERROR, 3);
             s.applied = [0.0; 3];
+            s.push(HD_COMM_ERROR, 3);
             return;
         }
         let f = s.frame_force;
         let n = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
         if s.over_force || n > NOMINAL_MAX_FORCE {
             s.over_force = false;
-            s.push(HD_EXCEEDED_MAX_FORCE, 0);
             s.applied = [0.0; 3];
+            s.push(HD_EXCEEDED_MAX_FORCE, 0);
         } else {
             s.applied = f;
         }
@@ -393,31 +630,26 @@ pub extern "C" fn hdEndFrame(h: Hhd) {
     })
 }
 
-fn current_param(p: HDenum) -> bool {
-    matches!(
-        p,
-        HD_CURRENT_BUTTONS | HD_CURRENT_POSITION | HD_CURRENT_VELOCITY | HD_CURRENT_FORCE
-    )
-}
-
 /// `void hdGetDoublev(HDenum pname, HDdouble *params)`.
+///
+/// Programmer's Guide, "Haptic frames": getting state outside a frame "typically returns the state
+/// of the last frame"; so `HD_CURRENT_*` always reads the last `hdBeginFrame`'s snapshot.
 ///
 /// # Safety
 /// `params` is valid for as many doubles as the parameter has (3 for vectors, 6 for workspaces).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn hdGetDoublev(pname: HDenum, params: *mut c_double) {
     let values: Option<Vec<f64>> = with(None, |s| {
-        if !s.initialized {
-            s.push(HD_INVALID_OPERATION, 0);
-            return None;
-        }
-        if current_param(pname) && !s.in_frame {
-            s.push(HD_INVALID_OPERATION, 0);
+        if s.enter(
+            format!("hdGetDoublev({})", param_name(pname)),
+            "hdGetDoublev",
+        ) || !s.need_device()
+        {
             return None;
         }
         Some(match pname {
-            HD_CURRENT_POSITION => s.x_mm.to_vec(),
-            HD_CURRENT_VELOCITY => s.v_mm.to_vec(),
+            HD_CURRENT_POSITION => s.snap_x.to_vec(),
+            HD_CURRENT_VELOCITY => s.snap_v.to_vec(),
             HD_CURRENT_FORCE => s.frame_force.to_vec(),
             HD_NOMINAL_MAX_FORCE => vec![NOMINAL_MAX_FORCE],
             HD_NOMINAL_MAX_CONTINUOUS_FORCE => vec![NOMINAL_CONTINUOUS_FORCE],
@@ -437,20 +669,23 @@ pub unsafe extern "C" fn hdGetDoublev(pname: HDenum, params: *mut c_double) {
     }
 }
 
-/// `void hdGetIntegerv(HDenum pname, HDint *params)`.
+/// `void hdGetIntegerv(HDenum pname, HDint *params)`; `HD_CURRENT_BUTTONS` as in [`hdGetDoublev`].
 ///
 /// # Safety
 /// `params` is valid for as many ints as the parameter has.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn hdGetIntegerv(pname: HDenum, params: *mut c_int) {
     let value: Option<c_int> = with(None, |s| {
-        if !s.initialized || (current_param(pname) && !s.in_frame) {
-            s.push(HD_INVALID_OPERATION, 0);
+        if s.enter(
+            format!("hdGetIntegerv({})", param_name(pname)),
+            "hdGetIntegerv",
+        ) || !s.need_device()
+        {
             return None;
         }
         match pname {
-            HD_CURRENT_BUTTONS => Some(s.buttons),
-            HD_CALIBRATION_STYLE => Some(HD_CALIBRATION_INKWELL),
+            HD_CURRENT_BUTTONS => Some(s.snap_buttons),
+            HD_CALIBRATION_STYLE => Some(s.styles),
             HD_UPDATE_RATE => Some(1000),
             _ => {
                 s.push(HD_INVALID_ENUM, 0);
@@ -466,21 +701,47 @@ pub unsafe extern "C" fn hdGetIntegerv(pname: HDenum, params: *mut c_int) {
     }
 }
 
-/// `HDstring hdGetString(HDenum pname)`.
+/// `HDstring hdGetString(HDenum pname)`: `HD_DEVICE_VENDOR`, `HD_DEVICE_MODEL_TYPE`,
+/// `HD_DEVICE_SERIAL_NUMBER`, `HD_DEVICE_DRIVER_VERSION`.
+///
+/// API Reference, hdGetString: error `HD_INVALID_ENUM` when `pname` does not support hdGetString,
+/// `HD_INVALID_INPUT_TYPE` when it is not a string parameter. A string the test made unavailable
+/// ([`standin_hd_set_string`]) is `HD_INVALID_ENUM` and NULL.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdGetString(pname: HDenum) -> *const c_char {
-    with(std::ptr::null(), |s| match pname {
-        HD_DEVICE_MODEL_TYPE => c"PHANToM Omni".as_ptr(),
-        HD_DEVICE_VENDOR => c"SensAble Technologies".as_ptr(),
-        HD_DEVICE_SERIAL_NUMBER => c"11129900001".as_ptr(),
-        _ => {
-            s.push(HD_INVALID_ENUM, 0);
-            std::ptr::null()
+    with(std::ptr::null(), |s| {
+        if s.enter(format!("hdGetString({})", param_name(pname)), "hdGetString") || !s.need_device()
+        {
+            return std::ptr::null();
+        }
+        let value = match pname {
+            HD_DEVICE_VENDOR => &s.vendor,
+            HD_DEVICE_MODEL_TYPE => &s.model,
+            HD_DEVICE_SERIAL_NUMBER => &s.serial,
+            HD_DEVICE_DRIVER_VERSION => &s.driver,
+            p if current_param(p) || p == HD_NOMINAL_MAX_FORCE => {
+                s.push(HD_INVALID_INPUT_TYPE, 0);
+                return std::ptr::null();
+            }
+            _ => &None,
+        };
+        // The strings live in the state, which lives as long as the library: "The return string is
+        // static" (API Reference, hdGetString), until a test replaces it.
+        match value {
+            Some(v) => v.as_ptr(),
+            None => {
+                s.push(HD_INVALID_ENUM, 0);
+                std::ptr::null()
+            }
         }
     })
 }
 
-/// `void hdSetDoublev(HDenum pname, const HDdouble *params)`: only `HD_CURRENT_FORCE`, in a frame.
+/// `void hdSetDoublev(HDenum pname, const HDdouble *params)`: only `HD_CURRENT_FORCE` (N), in a frame.
+///
+/// hdDevice.h: "All hdSet and state calls should be done within a begin/end frame"; Programmer's
+/// Guide, "Haptic frames": setting state outside a frame "typically results in an error" (here
+/// `HD_INVALID_OPERATION`).
 ///
 /// # Safety
 /// `params` is valid for 3 doubles.
@@ -492,15 +753,21 @@ pub unsafe extern "C" fn hdSetDoublev(pname: HDenum, params: *const c_double) {
         unsafe { std::ptr::copy_nonoverlapping(params, f.as_mut_ptr(), 3) };
     }
     with((), |s| {
-        s.log(format!(
-            "hdSetDoublev(HD_CURRENT_FORCE,{},{},{})",
-            f[0], f[1], f[2]
-        ));
+        let line = format!(
+            "hdSetDoublev({},{},{},{})",
+            param_name(pname),
+            f[0],
+            f[1],
+            f[2]
+        );
+        if s.enter(line, "hdSetDoublev") {
+            return;
+        }
         if pname != HD_CURRENT_FORCE {
             s.push(HD_INVALID_ENUM, 0);
         } else if params.is_null() || !f.iter().all(|v| v.is_finite()) {
             s.push(HD_INVALID_VALUE, 0);
-        } else if !s.in_frame {
+        } else if !s.initialized || s.depth == 0 {
             s.push(HD_INVALID_OPERATION, 0);
         } else {
             s.frame_force = f;
@@ -508,34 +775,61 @@ pub unsafe extern "C" fn hdSetDoublev(pname: HDenum, params: *const c_double) {
     })
 }
 
-/// `void hdEnable(HDenum cap)`.
+/// `void hdEnable(HDenum cap)`: `HD_FORCE_OUTPUT`, `HD_ONE_FRAME_LIMIT`; others `HD_INVALID_ENUM`
+/// (API Reference, hdEnable: "if cap does not support enable/disable"). Legal in or out of a frame
+/// (the Programmer's Guide enables force output right after `hdInitDevice`).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdEnable(cap: HDenum) {
     with((), |s| {
-        s.log(format!("hdEnable({cap:#x})"));
-        if cap == HD_FORCE_OUTPUT && s.initialized {
-            s.force_output = true;
-        } else {
-            s.push(HD_INVALID_ENUM, 0);
+        if s.enter(format!("hdEnable({cap:#x})"), "hdEnable") || !s.need_device() {
+            return;
+        }
+        match cap {
+            HD_FORCE_OUTPUT => s.force_output = true,
+            HD_ONE_FRAME_LIMIT => s.one_frame_limit = true,
+            _ => s.push(HD_INVALID_ENUM, 0),
         }
     })
 }
 
-/// `void hdDisable(HDenum cap)`.
+/// `void hdDisable(HDenum cap)`: as [`hdEnable`]; `HD_FORCE_OUTPUT` off stops the motors at once.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdDisable(cap: HDenum) {
     with((), |s| {
-        s.log(format!("hdDisable({cap:#x})"));
-        if cap == HD_FORCE_OUTPUT && s.initialized {
-            s.force_output = false;
-            s.applied = [0.0; 3];
-        } else {
-            s.push(HD_INVALID_ENUM, 0);
+        if s.enter(format!("hdDisable({cap:#x})"), "hdDisable") || !s.need_device() {
+            return;
+        }
+        match cap {
+            HD_FORCE_OUTPUT => {
+                s.force_output = false;
+                s.applied = [0.0; 3];
+            }
+            HD_ONE_FRAME_LIMIT => s.one_frame_limit = false,
+            _ => s.push(HD_INVALID_ENUM, 0),
         }
     })
 }
 
-/// `HDErrorInfo hdGetError(void)`: the most recent error first; `HD_SUCCESS` when none.
+/// `HDboolean hdIsEnabled(HDenum cap)`.
+#[unsafe(no_mangle)]
+pub extern "C" fn hdIsEnabled(cap: HDenum) -> u8 {
+    with(0, |s| {
+        s.log_line(format!("hdIsEnabled({cap:#x})"));
+        match cap {
+            HD_FORCE_OUTPUT => u8::from(s.initialized && s.force_output),
+            HD_ONE_FRAME_LIMIT => u8::from(s.one_frame_limit),
+            _ => {
+                s.push(HD_INVALID_ENUM, 0);
+                0
+            }
+        }
+    })
+}
+
+/// `HDErrorInfo hdGetError(void)`.
+///
+/// hdDevice.h: "Returns error information in the reverse order (i.e. most recent error first).
+/// Returns an error with code HD_SUCCESS if no error on stack"; each call removes the one returned.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdGetError() -> HDErrorInfo {
     let none = HDErrorInfo {
@@ -543,73 +837,138 @@ pub extern "C" fn hdGetError() -> HDErrorInfo {
         internal_error_code: 0,
         h_hd: HD_INVALID_HANDLE,
     };
-    with(none, |s| s.errors.pop().unwrap_or(none))
+    with(none, |s| match s.errors.pop() {
+        // Logged only when it returns an error: a check that finds the stack empty (after every
+        // call of a careful client) would drown the log.
+        Some(e) => {
+            s.log_line(format!("hdGetError = {}", error_name(e.error_code)));
+            e
+        }
+        None => none,
+    })
 }
 
-/// `HDstring hdGetErrorString(HDerror errorCode)`.
+/// `HDstring hdGetErrorString(HDerror errorCode)`: a static string.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdGetErrorString(code: c_uint) -> *const c_char {
     let s: &'static CStr = match code {
         HD_SUCCESS => c"no error",
         HD_INVALID_ENUM => c"invalid enumerant",
         HD_INVALID_VALUE => c"invalid value",
-        HD_INVALID_OPERATION => c"invalid operation (outside a frame?)",
+        HD_INVALID_OPERATION => c"invalid operation",
+        HD_INVALID_INPUT_TYPE => c"invalid input type",
         HD_BAD_HANDLE => c"invalid device handle",
+        HD_WARM_MOTORS => c"the motors are warm",
         HD_EXCEEDED_MAX_FORCE => c"the force exceeded the device's maximum",
-        HD_DEVICE_FAULT => c"device fault: no device responded",
+        HD_EXCEEDED_MAX_FORCE_IMPULSE => c"the force impulse exceeded the maximum",
+        HD_EXCEEDED_MAX_VELOCITY => c"the velocity exceeded the maximum",
+        HD_FORCE_ERROR => c"force error",
+        HD_DEVICE_FAULT => c"device fault",
         HD_DEVICE_ALREADY_INITIATED => c"the device is already initialized",
         HD_COMM_ERROR => c"communication error with the device",
-        HD_ILLEGAL_BEGIN => c"hdBeginFrame inside a frame",
-        HD_ILLEGAL_END => c"hdEndFrame without hdBeginFrame",
-        _ => c"error",
+        HD_COMM_CONFIG_ERROR => c"communication configuration error",
+        HD_TIMER_ERROR => c"timer error",
+        HD_ILLEGAL_BEGIN => c"illegal begin frame",
+        HD_ILLEGAL_END => c"illegal end frame",
+        HD_FRAME_ERROR => c"frame error",
+        HD_INVALID_PRIORITY => c"invalid scheduler priority",
+        HD_SCHEDULER_FULL => c"the scheduler is full",
+        HD_INVALID_LICENSE => c"invalid license",
+        _ => c"unknown error",
     };
     s.as_ptr()
 }
 
-/// `HDenum hdCheckCalibration(void)`.
+/// `HDenum hdCheckCalibration(void)`: `HD_CALIBRATION_OK`, `_NEEDS_UPDATE` or `_NEEDS_MANUAL_INPUT`
+/// (hdDefines.h, "Calibration return values"); error `HD_DEVICE_FAULT` when the device gives no
+/// calibration information (API Reference, hdCheckCalibration; injected with [`standin_hd_fail`]).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdCheckCalibration() -> HDenum {
     with(HD_CALIBRATION_NEEDS_MANUAL_INPUT, |s| {
-        s.log("hdCheckCalibration".into());
+        if s.enter("hdCheckCalibration".into(), "hdCheckCalibration") || !s.need_device() {
+            return HD_CALIBRATION_NEEDS_MANUAL_INPUT;
+        }
         s.calibration
     })
 }
 
-/// `void hdUpdateCalibration(HDenum style)`: inkwell or auto calibration completes here.
+/// `void hdUpdateCalibration(HDenum style)`: completes a calibration that needs an update.
+///
+/// API Reference, hdUpdateCalibration: calibrate "when hdCheckCalibration() returns
+/// HD_CALIBRATION_NEEDS_UPDATE"; error `HD_DEVICE_FAULT` "if the calibration type could not be
+/// performed on the device" (here: a style not in the device's `HD_CALIBRATION_STYLE`). When the
+/// device needs manual input (the stylus in the inkwell), the update changes nothing.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdUpdateCalibration(style: HDenum) {
     with((), |s| {
-        s.log(format!("hdUpdateCalibration({style})"));
+        if s.enter(
+            format!("hdUpdateCalibration({style})"),
+            "hdUpdateCalibration",
+        ) || !s.need_device()
+        {
+            return;
+        }
+        if style.count_ones() != 1 || (s.styles as c_uint & style) == 0 {
+            s.push(HD_DEVICE_FAULT, 0);
+            return;
+        }
         if s.calibration == HD_CALIBRATION_NEEDS_UPDATE {
             s.calibration = HD_CALIBRATION_OK;
         }
     })
 }
 
-/// `void hdStartScheduler(void)`.
+/// `void hdStartScheduler(void)`: starts the 1 kHz scheduler thread.
+///
+/// API Reference, hdStartScheduler: typically called "after all device initialization routines";
+/// "there is only one scheduler, so it needs to be started once no matter how many devices are
+/// used"; error `HD_TIMER_ERROR` "if the servo loop thread could not be initialized or the servo
+/// loop could not be started". The Omni's servo loop is paced by the device, so without an
+/// initialised device the stand-in raises `HD_TIMER_ERROR`; a second start while it runs is the
+/// stand-in's own refusal (`HD_INVALID_OPERATION`).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdStartScheduler() {
     with((), |s| {
-        s.log("hdStartScheduler".into());
-        if s.scheduler.is_none() {
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = stop.clone();
-            match std::thread::Builder::new()
-                .name("hd-scheduler".into())
-                .spawn(move || scheduler_loop(flag))
-            {
-                Ok(t) => s.scheduler = Some((stop, t)),
-                Err(_) => s.push(HD_INVALID_OPERATION, 0),
+        if s.enter("hdStartScheduler".into(), "hdStartScheduler") {
+            return;
+        }
+        if !s.initialized {
+            s.push(HD_TIMER_ERROR, 0);
+            return;
+        }
+        if s.scheduler.is_some() {
+            s.push(HD_INVALID_OPERATION, 0);
+            return;
+        }
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        match std::thread::Builder::new()
+            .name("hd-scheduler".into())
+            .spawn(move || scheduler_loop(flag))
+        {
+            Ok(t) => {
+                s.scheduler_thread = Some(t.thread().id());
+                s.scheduler = Some((stop, t));
             }
+            Err(_) => s.push(HD_TIMER_ERROR, 0),
         }
     })
 }
 
-/// `void hdStopScheduler(void)`: stops and joins the scheduler thread.
+/// `void hdStopScheduler(void)`: stops and joins the scheduler thread; no callback runs after it
+/// returns. API Reference, hdStopScheduler: typically the first call of a device's cleanup. From a
+/// scheduler callback it would wait for itself: `HD_INVALID_OPERATION`.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdStopScheduler() {
     let thread = with(None, |s| {
-        s.log("hdStopScheduler".into());
+        if s.enter("hdStopScheduler".into(), "hdStopScheduler") {
+            return None;
+        }
+        if s.scheduler_thread == Some(std::thread::current().id()) {
+            s.push(HD_INVALID_OPERATION, 0);
+            return None;
+        }
+        s.scheduler_thread = None;
         s.scheduler.take()
     });
     if let Some((stop, t)) = thread {
@@ -619,6 +978,9 @@ pub extern "C" fn hdStopScheduler() {
 }
 
 /// `HDSchedulerHandle hdScheduleAsynchronous(HDSchedulerCallback, void *pUserData, HDushort nPriority)`.
+///
+/// API Reference, hdScheduleAsynchronous: error `HD_SCHEDULER_FULL` when the scheduler holds as many
+/// callbacks as it can (here 32); a NULL callback is `HD_INVALID_VALUE`. Returns 0 on error.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdScheduleAsynchronous(
     cb: Option<HDSchedulerCallback>,
@@ -626,11 +988,20 @@ pub extern "C" fn hdScheduleAsynchronous(
     priority: c_ushort,
 ) -> HDSchedulerHandle {
     with(0, |s| {
-        s.log(format!("hdScheduleAsynchronous({priority})"));
+        if s.enter(
+            format!("hdScheduleAsynchronous({priority})"),
+            "hdScheduleAsynchronous",
+        ) {
+            return 0;
+        }
         let Some(cb) = cb else {
             s.push(HD_INVALID_VALUE, 0);
             return 0;
         };
+        if s.callbacks.len() >= MAX_CALLBACKS {
+            s.push(HD_SCHEDULER_FULL, 0);
+            return 0;
+        }
         let handle = s.next_handle;
         s.next_handle += 1;
         s.callbacks.push(Async {
@@ -643,11 +1014,16 @@ pub extern "C" fn hdScheduleAsynchronous(
     })
 }
 
-/// `void hdUnschedule(HDSchedulerHandle)`.
+/// `void hdUnschedule(HDSchedulerHandle)`: removes the callback.
+///
+/// API Reference, hdUnschedule: error `HD_INVALID_OPERATION` "if the scheduler operation associated
+/// with the handle has already terminated" (or never existed).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdUnschedule(handle: HDSchedulerHandle) {
     with((), |s| {
-        s.log(format!("hdUnschedule({handle})"));
+        if s.enter(format!("hdUnschedule({handle})"), "hdUnschedule") {
+            return;
+        }
         let before = s.callbacks.len();
         s.callbacks.retain(|a| a.handle != handle);
         if s.callbacks.len() == before {
@@ -659,7 +1035,7 @@ pub extern "C" fn hdUnschedule(handle: HDSchedulerHandle) {
 // ---------------------------------------------------------------------------------------------
 // The test's control panel (not part of HD).
 
-/// Injects a fault (`INJECT_*`); `INJECT_CLEAR` clears them.
+/// Injects a fault (`INJECT_*`); `INJECT_CLEAR` clears them and every [`standin_hd_fail`].
 #[unsafe(no_mangle)]
 pub extern "C" fn standin_hd_inject(fault: c_int) {
     with((), |s| match fault {
@@ -670,7 +1046,38 @@ pub extern "C" fn standin_hd_inject(fault: c_int) {
             s.present = true;
             s.comm_error = false;
             s.over_force = false;
+            s.failures.clear();
         }
+    })
+}
+
+/// Makes HD function `call` (e.g. `"hdBeginFrame"`) raise `code` with internal code `internal`
+/// instead of doing its work, `times` times (negative: until cleared with `INJECT_CLEAR`).
+///
+/// # Safety
+/// `call` is a NUL-terminated string.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn standin_hd_fail(
+    call: *const c_char,
+    code: c_uint,
+    internal: c_int,
+    times: i64,
+) {
+    if call.is_null() || times == 0 {
+        return;
+    }
+    // SAFETY: NUL-terminated by the caller's contract.
+    let call = unsafe { CStr::from_ptr(call) }
+        .to_string_lossy()
+        .into_owned();
+    with((), |s| {
+        s.failures.retain(|f| f.call != call);
+        s.failures.push(Failure {
+            call,
+            code,
+            internal,
+            left: times,
+        });
     })
 }
 
@@ -678,6 +1085,29 @@ pub extern "C" fn standin_hd_inject(fault: c_int) {
 #[unsafe(no_mangle)]
 pub extern "C" fn standin_hd_set_calibration(state: c_uint) {
     with((), |s| s.calibration = state)
+}
+
+/// Sets the device's `HD_CALIBRATION_STYLE` mask (1 encoder reset, 2 auto, 4 inkwell; default 4).
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_hd_set_calibration_styles(styles: c_int) {
+    with((), |s| s.styles = styles)
+}
+
+/// Sets what `hdGetString(pname)` returns; NULL makes it unavailable (`HD_INVALID_ENUM`).
+///
+/// # Safety
+/// `value` is NULL or a NUL-terminated string.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn standin_hd_set_string(pname: c_uint, value: *const c_char) {
+    // SAFETY: NUL-terminated by the caller's contract.
+    let v = (!value.is_null()).then(|| unsafe { CStr::from_ptr(value) }.to_owned());
+    with((), |s| match pname {
+        HD_DEVICE_VENDOR => s.vendor = v,
+        HD_DEVICE_MODEL_TYPE => s.model = v,
+        HD_DEVICE_SERIAL_NUMBER => s.serial = v,
+        HD_DEVICE_DRIVER_VERSION => s.driver = v,
+        _ => {}
+    })
 }
 
 /// Places the stylus at rest at (x, y, z) mm, held there by a hand of `stiffness` N/m (0: no hand).
@@ -718,6 +1148,20 @@ pub unsafe extern "C" fn standin_hd_probe(force: *mut c_double) -> u64 {
             unsafe { std::ptr::copy_nonoverlapping(f.as_ptr(), force, 3) };
         }
         s.frames
+    })
+}
+
+/// Whether `HD_FORCE_OUTPUT` is on (1) or off (0), without logging a call.
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_hd_force_output() -> c_int {
+    with(0, |s| c_int::from(s.initialized && s.force_output))
+}
+
+/// Whether the device is initialised (1) and the scheduler runs (2), as a bit mask.
+#[unsafe(no_mangle)]
+pub extern "C" fn standin_hd_status() -> c_int {
+    with(0, |s| {
+        c_int::from(s.initialized) | (c_int::from(s.scheduler.is_some()) << 1)
     })
 }
 
