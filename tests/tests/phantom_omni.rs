@@ -612,10 +612,10 @@ fn hd_errors_become_user_words_and_zero_force() {
     }
 }
 
-/// Rule: the plugin's own messages carry no prefix of their own (the host says which device is
-/// faulted); judged on the built-in driver, without the plugin ABI in between.
+/// Rule: one `phantom-omni: ` prefix in the plugin's messages and no other (the host says which
+/// device is faulted), in process and through the plugin file.
 #[test]
-fn fault_messages_carry_no_prefix_of_their_own() {
+fn messages_carry_one_prefix() {
     use haptix::Device;
     let hd = Hd::new();
     let cfg = haptix_phantom_omni::OmniConfig {
@@ -631,19 +631,46 @@ fn fault_messages_carry_no_prefix_of_their_own() {
     hd.frames(3);
     for _ in 0..2 {
         let e = m.exchange(Some(&push(0.1, 0.0, 0.0))).unwrap_err();
-        let haptix::Error::Faulted { reason, .. } = &e else {
-            panic!("{e}");
-        };
+        let msg = e.to_string();
         assert!(
-            reason.starts_with("communication with the Omni failed"),
-            "{reason}"
+            msg.starts_with(
+                "device default is faulted: phantom-omni: communication with the Omni failed"
+            ),
+            "{msg}"
         );
-        assert!(
-            !reason.contains("phantom-omni") && !reason.contains("device default"),
-            "{reason}"
-        );
-        assert_eq!(e.to_string().matches("is faulted").count(), 1, "{e}");
+        assert_eq!(msg.matches("is faulted").count(), 1, "{msg}");
+        assert_eq!(msg.matches("phantom-omni:").count(), 1, "{msg}");
     }
+    drop(dev);
+    // Through the plugin file, where the host adds its own "device <id> is faulted: ": once still.
+    let hd = Hd::new();
+    let mut dev = plugin().open("default", &hd.config("")).unwrap();
+    dev.start(1000.0).unwrap();
+    let m = haptix::device::master_of(dev.as_mut()).unwrap();
+    m.exchange(None).unwrap();
+    hd.fail("hdBeginFrame", HD_COMM_ERROR, 3, -1);
+    std::thread::sleep(Duration::from_millis(10));
+    let msg = m.exchange(None).unwrap_err().to_string();
+    assert!(
+        msg.starts_with(
+            "device default is faulted: phantom-omni: communication with the Omni failed"
+        ),
+        "{msg}"
+    );
+    assert_eq!(msg.matches("is faulted").count(), 1, "{msg}");
+    assert_eq!(msg.matches("phantom-omni:").count(), 1, "{msg}");
+    // An open that fails: the plugin's own text once.
+    let hd = Hd::new();
+    hd.fail("hdStartScheduler", 0x0304, 0, 1);
+    let msg = plugin()
+        .open("default", &hd.config(""))
+        .unwrap_err()
+        .to_string();
+    assert_eq!(msg.matches("phantom-omni:").count(), 1, "{msg}");
+    assert!(
+        msg.contains("hdStartScheduler raised HD_TIMER_ERROR"),
+        "{msg}"
+    );
 }
 
 /// Rule: the watchdog is armed by the first exchange after start, so a slow first tick is not a

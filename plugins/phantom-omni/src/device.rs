@@ -425,7 +425,8 @@ pub struct OmniDevice {
     info: DeviceInfo,
     cfg: OmniConfig,
     status: DeviceStatus,
-    /// Why the device is latched faulted (the message each later `exchange` repeats).
+    /// Why the device is latched faulted (the reason each later `exchange` repeats). Every message
+    /// of the plugin carries one `phantom-omni: ` and no other prefix: the host says which device.
     fault: Option<String>,
     dt: f64,
     ticks: u64,
@@ -734,7 +735,7 @@ impl OmniDevice {
             None => Ok(()),
             Some(m) => Err(Error::Device {
                 device: self.info.id.clone(),
-                message: m,
+                message: format!("phantom-omni: closing: {m}"),
             }),
         }
     }
@@ -816,13 +817,14 @@ impl Device for OmniDevice {
             sh.run.store(false, Ordering::Release);
             return Err(Error::Device {
                 device: self.info.id.clone(),
-                message: format!("enabling force output: {m}"),
+                message: format!("phantom-omni: enabling force output: {m}"),
             });
         }
         if !on {
             sh.run.store(false, Ordering::Release);
             return Err(Error::Timeout(
-                "the HD servo callback did not enable force output within 500 ms".into(),
+                "phantom-omni: the HD servo callback did not enable force output within 500 ms"
+                    .into(),
             ));
         }
         self.status = DeviceStatus::Running;
@@ -839,7 +841,8 @@ impl Device for OmniDevice {
             !sh.enabled.load(Ordering::Acquire)
         }) {
             return Err(Error::Timeout(
-                "the HD servo callback did not disable force output within 200 ms".into(),
+                "phantom-omni: the HD servo callback did not disable force output within 200 ms"
+                    .into(),
             ));
         }
         Ok(())
@@ -873,13 +876,13 @@ impl Master for OmniDevice {
                     device: self.info.id.clone(),
                     reason: format!(
                         "{}; stop and start the device again",
-                        self.fault.as_deref().unwrap_or("latched")
+                        self.fault.as_deref().unwrap_or("phantom-omni: latched")
                     ),
                 });
             }
         }
         if let Some(m) = sh.fault_message() {
-            return Err(self.fault(format!("{m}; forces are off")));
+            return Err(self.fault(format!("phantom-omni: {m}; forces are off")));
         }
         if let Some(c) = command {
             self.force = clamp_norm(c.force, self.info.limits.max_force);
@@ -889,8 +892,8 @@ impl Master for OmniDevice {
         sh.armed.store(true, Ordering::Release);
         if sh.watchdog_fired.swap(false, Ordering::AcqRel) {
             return Err(Error::Timeout(format!(
-                "the servo loop sent no force for more than {} ms; the HD servo callback zeroed \
-                 the force until it did",
+                "phantom-omni: the servo loop sent no force for more than {} ms; the HD servo \
+                 callback zeroed the force until it did",
                 self.cfg.watchdog_ms
             )));
         }
