@@ -342,7 +342,7 @@ unsafe extern "C" fn servo_callback(data: *mut c_void) -> hd::CallbackCode {
 }
 
 /// Library files with a device open in this process: HD's scheduler is process-wide (API
-/// Reference, hdStartScheduler: "there is only one scheduler"), and each device here starts and
+/// Reference, hdStartScheduler: there is only one scheduler), and each device here starts and
 /// stops it, so one device per HD library instance.
 static OPEN: Mutex<Vec<String>> = Mutex::new(Vec::new());
 
@@ -741,8 +741,9 @@ impl OmniDevice {
     }
 
     /// Zero force and output off in a last frame, then `hdStopScheduler`, `hdUnschedule`,
-    /// `hdDisableDevice` (API Reference, hdDisableDevice: "after the scheduler has been stopped and
-    /// all scheduler callbacks unscheduled"), each checked; the first error, described.
+    /// `hdDisableDevice` (API Reference, hdDisableDevice: the last call, after the scheduler is
+    /// stopped and the callbacks unscheduled; its example has this order), each checked; the first
+    /// error, described.
     fn shutdown(&mut self) -> Option<String> {
         if self.closed {
             return None;

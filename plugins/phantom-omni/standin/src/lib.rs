@@ -21,8 +21,9 @@
 //!   per process; `hdUnschedule` of an unknown handle is `HD_INVALID_OPERATION`.
 //! - `HD_FORCE_OUTPUT` is on after `hdInitDevice` (most capabilities are on by default); forces reach
 //!   the motors only while it is on. A force above the nominal maximum (3.3 N) is
-//!   `HD_EXCEEDED_MAX_FORCE` and is not applied. When no frame has ended for 50 ms, the motors are
-//!   off (the device's own safety).
+//!   `HD_EXCEEDED_MAX_FORCE` and is not applied. The last force applied stays on while output is on,
+//!   frames or not: neither the API Reference nor the Programmer's Guide says that the device or
+//!   the PDD drops it when frames stop, so the stand-in models the worst case.
 //!
 //! Behind the symbols: a real 1 kHz scheduler thread and a point-mass model of an Omni stylus (45 g,
 //! 0.2 N s/m, a box workspace in mm), optionally held by an operator's hand. The `standin_hd_*`
@@ -127,7 +128,6 @@ const NOMINAL_MAX_FORCE: f64 = 3.3;
 const NOMINAL_CONTINUOUS_FORCE: f64 = 0.88;
 /// The Omni's usable workspace (mm): min x, y, z, max x, y, z.
 const WORKSPACE_MM: [f64; 6] = [-80.0, -60.0, -35.0, 80.0, 60.0, 35.0];
-const SAFETY_TIMEOUT_S: f64 = 0.05;
 /// Asynchronous callbacks the scheduler holds at once; one more is `HD_SCHEDULER_FULL`.
 const MAX_CALLBACKS: usize = 32;
 /// Lines kept in memory; a long run keeps its latest calls (the close sequence included).
@@ -183,7 +183,6 @@ struct State {
     snap_buttons: c_int,
     frame_force: [f64; 3],
     applied: [f64; 3],
-    last_end: Option<Instant>,
     x_mm: [f64; 3],
     v_mm: [f64; 3],
     buttons: c_int,
@@ -224,7 +223,6 @@ impl State {
             snap_buttons: 0,
             frame_force: [0.0; 3],
             applied: [0.0; 3],
-            last_end: None,
             x_mm: [0.0; 3],
             v_mm: [0.0; 3],
             buttons: 0,
@@ -286,12 +284,9 @@ impl State {
         self.unwritten = true;
     }
 
-    /// The force the motors give now (N): zero without output, or when frames stopped coming.
+    /// The force the motors give now (N): the last one applied, while output is on.
     fn motor_force(&self) -> [f64; 3] {
-        let fresh = self
-            .last_end
-            .is_some_and(|t| t.elapsed().as_secs_f64() < SAFETY_TIMEOUT_S);
-        if self.initialized && self.force_output && fresh {
+        if self.initialized && self.force_output {
             self.applied
         } else {
             [0.0; 3]
@@ -440,7 +435,7 @@ fn scheduler_loop(stop: Arc<AtomicBool>) {
         let due: Vec<(HDSchedulerHandle, HDSchedulerCallback, usize)> = with(Vec::new(), |s| {
             s.tick += 1;
             s.step(1e-3);
-            // hdScheduleAsynchronous: "higher priority means run first".
+            // API Reference, hdScheduleAsynchronous: a higher priority runs first (paraphrased).
             s.callbacks.sort_by_key(|a| std::cmp::Reverse(a.priority));
             s.callbacks
                 .iter()
@@ -505,9 +500,9 @@ pub unsafe extern "C" fn hdInitDevice(name: *const c_char) -> Hhd {
         }
         s.initialized = true;
         s.handle = 1;
-        // API Reference, hdEnable: capabilities "are typically related to safety mechanisms, most are
-        // on by default"; hdStartScheduler: forces are enabled when the scheduler starts. So output
-        // is modelled as on: a client that wants forces off until later must say so.
+        // API Reference, hdEnable: capabilities are typically safety mechanisms, most of them on by
+        // default; hdStartScheduler: force is enabled when the scheduler starts (both paraphrased).
+        // So output is modelled as on: a client that wants forces off until later must say so.
         s.force_output = true;
         s.one_frame_limit = true;
         s.depth = 0;
@@ -562,12 +557,11 @@ pub extern "C" fn hdGetCurrentDevice() -> Hhd {
 
 /// `void hdBeginFrame(HHD hHD)`: snapshots the device state for the frame.
 ///
-/// API Reference, hdBeginFrame: "Begins a haptics frame, which is a block of code within which the
-/// device state is guaranteed to be consistent"; "only one frame is allowed per device per
-/// scheduler tick unless HD_ONE_FRAME_LIMIT is disabled. However, frames for the same device can be
-/// nested within a scheduler tick"; error `HD_ILLEGAL_BEGIN` "if a frame was already completed for
-/// the current device within the current scheduler tick". A begin that raised an error opens no
-/// frame (nothing may be set until the next successful one).
+/// API Reference, hdBeginFrame (paraphrased): a frame is a block within which the device state is
+/// consistent; one frame per device per scheduler tick unless `HD_ONE_FRAME_LIMIT` is disabled,
+/// though frames of the same device may nest within a tick; `HD_ILLEGAL_BEGIN` if a frame was
+/// already completed for the current device within the current scheduler tick. A begin that
+/// raised an error opens no frame (nothing may be set until the next successful one).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdBeginFrame(h: Hhd) {
     with((), |s| {
@@ -593,8 +587,8 @@ pub extern "C" fn hdBeginFrame(h: Hhd) {
 /// `void hdEndFrame(HHD hHD)`: the frame's force goes to the motors (while `HD_FORCE_OUTPUT` is on).
 ///
 /// API Reference, hdEndFrame: "Ends a haptics frame. Causes forces and other states to be written to
-/// the device"; error `HD_ILLEGAL_END` "if this call is not paired correctly with an hdBeginFrame()
-/// of the same device handle". Injected: `HD_COMM_ERROR` (nothing written) and
+/// the device"; `HD_ILLEGAL_END` when it is not paired with an hdBeginFrame of the same device
+/// (paraphrased). Injected: `HD_COMM_ERROR` (nothing written) and
 /// `HD_EXCEEDED_MAX_FORCE` above the nominal maximum force (the force is not applied).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdEndFrame(h: Hhd) {
@@ -626,14 +620,13 @@ pub extern "C" fn hdEndFrame(h: Hhd) {
         } else {
             s.applied = f;
         }
-        s.last_end = Some(Instant::now());
     })
 }
 
 /// `void hdGetDoublev(HDenum pname, HDdouble *params)`.
 ///
-/// Programmer's Guide, "Haptic frames": getting state outside a frame "typically returns the state
-/// of the last frame"; so `HD_CURRENT_*` always reads the last `hdBeginFrame`'s snapshot.
+/// Programmer's Guide, haptic frames (paraphrased): getting state outside a frame typically returns
+/// the last frame's state; so `HD_CURRENT_*` always reads the last `hdBeginFrame`'s snapshot.
 ///
 /// # Safety
 /// `params` is valid for as many doubles as the parameter has (3 for vectors, 6 for workspaces).
@@ -725,8 +718,8 @@ pub extern "C" fn hdGetString(pname: HDenum) -> *const c_char {
             }
             _ => &None,
         };
-        // The strings live in the state, which lives as long as the library: "The return string is
-        // static" (API Reference, hdGetString), until a test replaces it.
+        // The strings live in the state, which lives as long as the library: HD's are static (API
+        // Reference, hdGetString, paraphrased), until a test replaces them.
         match value {
             Some(v) => v.as_ptr(),
             None => {
@@ -740,8 +733,8 @@ pub extern "C" fn hdGetString(pname: HDenum) -> *const c_char {
 /// `void hdSetDoublev(HDenum pname, const HDdouble *params)`: only `HD_CURRENT_FORCE` (N), in a frame.
 ///
 /// hdDevice.h: "All hdSet and state calls should be done within a begin/end frame"; Programmer's
-/// Guide, "Haptic frames": setting state outside a frame "typically results in an error" (here
-/// `HD_INVALID_OPERATION`).
+/// Guide, haptic frames (paraphrased): setting state outside a frame typically results in an error
+/// (here `HD_INVALID_OPERATION`).
 ///
 /// # Safety
 /// `params` is valid for 3 doubles.
@@ -776,7 +769,7 @@ pub unsafe extern "C" fn hdSetDoublev(pname: HDenum, params: *const c_double) {
 }
 
 /// `void hdEnable(HDenum cap)`: `HD_FORCE_OUTPUT`, `HD_ONE_FRAME_LIMIT`; others `HD_INVALID_ENUM`
-/// (API Reference, hdEnable: "if cap does not support enable/disable"). Legal in or out of a frame
+/// (API Reference, hdEnable: when cap does not support enable/disable). Legal in or out of a frame
 /// (the Programmer's Guide enables force output right after `hdInitDevice`).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdEnable(cap: HDenum) {
@@ -894,9 +887,9 @@ pub extern "C" fn hdCheckCalibration() -> HDenum {
 
 /// `void hdUpdateCalibration(HDenum style)`: completes a calibration that needs an update.
 ///
-/// API Reference, hdUpdateCalibration: calibrate "when hdCheckCalibration() returns
-/// HD_CALIBRATION_NEEDS_UPDATE"; error `HD_DEVICE_FAULT` "if the calibration type could not be
-/// performed on the device" (here: a style not in the device's `HD_CALIBRATION_STYLE`). When the
+/// API Reference, hdUpdateCalibration (paraphrased): calibrate when hdCheckCalibration returns
+/// `HD_CALIBRATION_NEEDS_UPDATE`; `HD_DEVICE_FAULT` when the style cannot be performed on the
+/// device (here: a style not in the device's `HD_CALIBRATION_STYLE`). When the
 /// device needs manual input (the stylus in the inkwell), the update changes nothing.
 #[unsafe(no_mangle)]
 pub extern "C" fn hdUpdateCalibration(style: HDenum) {
@@ -920,10 +913,9 @@ pub extern "C" fn hdUpdateCalibration(style: HDenum) {
 
 /// `void hdStartScheduler(void)`: starts the 1 kHz scheduler thread.
 ///
-/// API Reference, hdStartScheduler: typically called "after all device initialization routines";
-/// "there is only one scheduler, so it needs to be started once no matter how many devices are
-/// used"; error `HD_TIMER_ERROR` "if the servo loop thread could not be initialized or the servo
-/// loop could not be started". The Omni's servo loop is paced by the device, so without an
+/// API Reference, hdStartScheduler (paraphrased): typically called after the device initialisation
+/// and the asynchronous callbacks; there is only one scheduler, started once however many devices
+/// there are; `HD_TIMER_ERROR` if the servo loop thread could not be initialised or started. The Omni's servo loop is paced by the device, so without an
 /// initialised device the stand-in raises `HD_TIMER_ERROR`; a second start while it runs is the
 /// stand-in's own refusal (`HD_INVALID_OPERATION`).
 #[unsafe(no_mangle)]
@@ -1016,8 +1008,8 @@ pub extern "C" fn hdScheduleAsynchronous(
 
 /// `void hdUnschedule(HDSchedulerHandle)`: removes the callback.
 ///
-/// API Reference, hdUnschedule: error `HD_INVALID_OPERATION` "if the scheduler operation associated
-/// with the handle has already terminated" (or never existed).
+/// API Reference, hdUnschedule (paraphrased): `HD_INVALID_OPERATION` if the operation of the handle
+/// has already terminated (or never existed).
 #[unsafe(no_mangle)]
 pub extern "C" fn hdUnschedule(handle: HDSchedulerHandle) {
     with((), |s| {
