@@ -31,6 +31,7 @@ use crate::frame::FrameMap;
 use crate::units::Rotation;
 
 pub mod cutaneous;
+pub(crate) mod energy;
 pub mod tank;
 pub mod tdpa;
 mod two_layer;

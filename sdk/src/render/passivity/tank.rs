@@ -90,6 +90,11 @@ impl EnergyTank {
         Ok(self)
     }
 
+    /// The fraction of the energy above the floor sent per tick.
+    pub fn beta(&self) -> f64 {
+        self.beta
+    }
+
     /// The floor (J): energy below it is never sent.
     pub fn floor(&self) -> f64 {
         self.floor

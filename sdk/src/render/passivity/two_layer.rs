@@ -6,11 +6,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crate::SlaveCommand;
 use crate::channel::Message;
 use crate::error::Result;
+use crate::render::passivity::energy::SideEnergy;
 use crate::render::passivity::tank::{EnergyTank, TankProbe};
-use crate::render::passivity::{
-    Budget, Feedback, Layer, PassivityConfig, WorkModel, gamma, guard, plan, tdpa,
-};
-use crate::render::{MasterContext, MasterHalf, Outbox, SlaveContext, SlaveHalf, post};
+use crate::render::passivity::{Feedback, Layer, PassivityConfig};
+use crate::render::{MasterContext, MasterHalf, SlaveContext, SlaveHalf, post};
 use crate::units::Vec3;
 
 /// The forces of one tick of a half, published for tests and displays (no locks).
@@ -58,139 +57,11 @@ impl SplitProbe {
     }
 }
 
-/// What both halves share: the tank and its probes, the exact work accounting, and the passivity
-/// layer (the per-tick steps of docs/passivity.md are the same on each side).
-#[derive(Debug)]
-struct SideEnergy {
-    tank: EnergyTank,
-    tank_probe: Arc<TankProbe>,
-    split_probe: Arc<SplitProbe>,
-    /// Position, velocity and applied force at the last tick.
-    prev: Option<(Vec3, Vec3, Vec3)>,
-    /// The work model of this tick (external force estimated from the last sample).
-    model: WorkModel,
-    /// False in mode C and without a passivity layer: the tank only keeps the books.
-    uses_tank: bool,
-    layer: Layer,
-    beta: f64,
-    h_min: f64,
-}
-
-/// The passivity layer's decision for one tick.
-#[derive(Debug, Clone, Copy)]
-struct Decision {
-    /// What of `tau_TL` may act.
-    tau_pl: Vec3,
-    /// gamma (two-layer) or the TDPA damping (N s/m).
-    figure: f64,
-    budget: Budget,
-}
-
-impl SideEnergy {
-    fn new(cfg: &PassivityConfig, initial: f64, mass: f64) -> Result<Self> {
-        Ok(SideEnergy {
-            tank: EnergyTank::new(initial, cfg.beta, cfg.tank_max)?.with_floor(cfg.tank_min)?,
-            tank_probe: Arc::new(TankProbe::default()),
-            split_probe: Arc::new(SplitProbe::default()),
-            prev: None,
-            model: WorkModel {
-                mass,
-                dt: 1e-3,
-                external: Vec3::ZERO,
-            },
-            uses_tank: cfg.feedback != Feedback::C && !matches!(cfg.layer, Layer::Bypass),
-            layer: cfg.layer,
-            beta: cfg.beta,
-            h_min: cfg.tank_min,
-        })
-    }
-
-    /// Takes in an energy packet (ignored when the tank only keeps the books).
-    fn receive(&mut self, seq: u64, joules: f64) {
-        if self.uses_tank {
-            self.tank.receive(seq, joules);
-        }
-    }
-
-    /// Pays the exact work of the force applied over the last sample, sends this tick's packet and
-    /// estimates the external force from the last sample; `applied` is the force the device applies
-    /// from this tick on. Returns the tank's energy.
-    fn account(
-        &mut self,
-        x: Vec3,
-        v: Vec3,
-        applied: Vec3,
-        t: f64,
-        dt: f64,
-        outbox: &mut Outbox,
-    ) -> f64 {
-        self.model.dt = dt;
-        self.model.external = Vec3::ZERO;
-        if let Some((x_prev, v_prev, f_prev)) = self.prev {
-            self.tank.pay(f_prev.dot(x - x_prev));
-            let external = (v - v_prev) * (self.model.mass / dt) - f_prev;
-            if external.is_finite() {
-                self.model.external = external;
-            }
-        }
-        self.prev = Some((x, v, applied));
-        if self.uses_tank
-            && let Some(p) = self.tank.emit(t)
-        {
-            post(outbox, p);
-        }
-        self.tank.energy()
-    }
-
-    /// The passivity layer: what of `tau_tl` may act given the force `committed` for the current
-    /// sample, with the budget it was decided against.
-    fn limit(&self, tau_tl: Vec3, committed: Vec3, v: Vec3, h: f64) -> Decision {
-        let budget = plan(committed, v, h, self.beta, self.h_min, &self.model);
-        let (tau_pl, figure) = if !self.uses_tank {
-            (tau_tl, 1.0)
-        } else {
-            match self.layer {
-                Layer::TwoLayer => {
-                    let g = gamma(tau_tl, &budget, &self.model);
-                    (g * tau_tl, g)
-                }
-                // The controller acts on the balance predicted after the new force's work.
-                Layer::Tdpa(c) => {
-                    let e = budget.energy - self.model.work(tau_tl, budget.velocity);
-                    tdpa::correct(&c, tau_tl, budget.velocity, e, self.model.dt)
-                }
-                Layer::Bypass => (tau_tl, 1.0),
-            }
-        };
-        Decision {
-            tau_pl,
-            figure,
-            budget,
-        }
-    }
-
-    /// The force to command for the approved output `out`, given what the safety layer would apply
-    /// (`applied`) and the force it let through last (`last`). See [`guard`].
-    fn agree(&self, out: Vec3, applied: Vec3, last: Vec3, d: &Decision) -> Vec3 {
-        if !self.uses_tank {
-            return out;
-        }
-        let allowed = d.budget.energy.max(self.model.work(out, d.budget.velocity));
-        guard(out, applied, last, allowed, &d.budget, &self.model)
-    }
-
-    fn publish(&self, split: &Split) {
-        self.tank_probe.publish(&self.tank);
-        self.split_probe.publish(split);
-    }
-
-    fn aux_names(&self) -> &'static str {
-        if matches!(self.layer, Layer::Tdpa(_)) {
-            "tdpa_damping"
-        } else {
-            "gamma"
-        }
-    }
+/// One side's books for `cfg`: a tank of `initial` J with the pipeline's beta, ceiling and floor.
+fn side_energy(cfg: &PassivityConfig, initial: f64, mass: f64) -> Result<SideEnergy> {
+    let tank = EnergyTank::new(initial, cfg.beta, cfg.tank_max)?.with_floor(cfg.tank_min)?;
+    let enforced = cfg.feedback != Feedback::C && !matches!(cfg.layer, Layer::Bypass);
+    Ok(SideEnergy::new(tank, cfg.layer, enforced, mass))
 }
 
 /// The master half: renders the delayed slave force through the passivity layer and sends the cut to
@@ -199,6 +70,7 @@ impl SideEnergy {
 pub struct PassivityMaster {
     cfg: PassivityConfig,
     side: SideEnergy,
+    split_probe: Arc<SplitProbe>,
     feedback: Vec3,
 }
 
@@ -207,7 +79,8 @@ impl PassivityMaster {
     pub fn new(cfg: PassivityConfig) -> Result<Self> {
         cfg.validate()?;
         Ok(PassivityMaster {
-            side: SideEnergy::new(&cfg, cfg.master_tank, cfg.master_mass)?,
+            side: side_energy(&cfg, cfg.master_tank, cfg.master_mass)?,
+            split_probe: Arc::new(SplitProbe::default()),
             cfg,
             feedback: Vec3::ZERO,
         })
@@ -215,12 +88,12 @@ impl PassivityMaster {
 
     /// The master tank, published every tick.
     pub fn tank_probe(&self) -> Arc<TankProbe> {
-        self.side.tank_probe.clone()
+        self.side.tank_probe()
     }
 
     /// The force split, published every tick.
     pub fn split_probe(&self) -> Arc<SplitProbe> {
-        self.side.split_probe.clone()
+        self.split_probe.clone()
     }
 }
 
@@ -251,7 +124,7 @@ impl MasterHalf for PassivityMaster {
         } else {
             let d = self.side.limit(tau_tl, committed, v, h);
             (split.tau_pl, scale) = (d.tau_pl, d.figure);
-            if self.side.uses_tank && h < self.cfg.tank_desired {
+            if self.side.enforced() && h < self.cfg.tank_desired {
                 split.tau_tlc = -self.cfg.alpha * (self.cfg.tank_desired - h) * v;
             }
             split.tau_c = tau_tl - split.tau_pl;
@@ -276,7 +149,8 @@ impl MasterHalf for PassivityMaster {
             },
         );
         ctx.aux = [h, scale, split.tau_c.length(), clipped];
-        self.side.publish(&split);
+        self.side.publish();
+        self.split_probe.publish(&split);
     }
 
     fn aux_names(&self) -> [&'static str; 4] {
@@ -295,6 +169,7 @@ impl MasterHalf for PassivityMaster {
 pub struct PassivitySlave {
     cfg: PassivityConfig,
     side: SideEnergy,
+    split_probe: Arc<SplitProbe>,
     target: Option<(Vec3, Vec3)>,
 }
 
@@ -303,7 +178,8 @@ impl PassivitySlave {
     pub fn new(cfg: PassivityConfig) -> Result<Self> {
         cfg.validate()?;
         Ok(PassivitySlave {
-            side: SideEnergy::new(&cfg, cfg.slave_tank, cfg.slave_mass)?,
+            side: side_energy(&cfg, cfg.slave_tank, cfg.slave_mass)?,
+            split_probe: Arc::new(SplitProbe::default()),
             cfg,
             target: None,
         })
@@ -311,12 +187,12 @@ impl PassivitySlave {
 
     /// The slave tank, published every tick.
     pub fn tank_probe(&self) -> Arc<TankProbe> {
-        self.side.tank_probe.clone()
+        self.side.tank_probe()
     }
 
     /// The force split, published every tick.
     pub fn split_probe(&self) -> Arc<SplitProbe> {
-        self.side.split_probe.clone()
+        self.split_probe.clone()
     }
 }
 
@@ -366,7 +242,8 @@ impl SlaveHalf for PassivitySlave {
             },
         );
         ctx.aux = [h, scale, split.tau_tl.length(), 0.0];
-        self.side.publish(&split);
+        self.side.publish();
+        self.split_probe.publish(&split);
     }
 
     fn aux_names(&self) -> [&'static str; 4] {
@@ -378,6 +255,7 @@ impl SlaveHalf for PassivitySlave {
 mod tests {
     use super::*;
     use crate::device::MasterState;
+    use crate::render::Outbox;
     use crate::render::passivity::TdpaConfig;
 
     /// One master tick with the slave force `f` (N) just received, at velocity `v` (m/s).

@@ -13,7 +13,13 @@
 //!   at `x = `the master's indentation past the contact point and `v = `its 5 Hz-filtered velocity,
 //!   clipped to `[0, F_max]`; zero out of contact. Until the estimator has had `2 / (1 - lambda)`
 //!   accepted updates (400 at lambda = 0.995) it renders the [`SpringAdaptorMaster`] instead (safe
-//!   start).
+//!   start). The received parameters are projected onto a physical range
+//!   ([`ModelParams::projected`]: `K, B >= 0`, `n` in [1, 3]; counted), each transition is ramped
+//!   over `ramp_time` (the safe start cross-fades into the model; a contact that arrives with the
+//!   master already deep is faded in), and an energy bound ([`EnergyBound`]: a local tank charged
+//!   with the master's exact work, the passivity layer of docs/passivity.md) scales the force so the
+//!   master never returns more energy to the operator than the operator put in, whatever the
+//!   estimator sends.
 //!
 //! 1-DoF along a contact normal (default +z, the direction the environment pushes the tool).
 //!
@@ -30,11 +36,15 @@
 //! # Ok::<(), haptix::Error>(())
 //! ```
 
+use std::sync::Arc;
+
 use crate::channel::Message;
 use crate::error::{Error, Result};
 use crate::frame::FrameMap;
 use crate::render::direct::DirectSlave;
 use crate::render::filter::LowPass;
+use crate::render::passivity::energy::SideEnergy;
+use crate::render::passivity::{EnergyTank, Layer, TankProbe};
 use crate::render::{MasterContext, MasterHalf, SlaveContext, SlaveHalf, post};
 use crate::units::{Vec3, clamp_norm};
 
@@ -124,6 +134,44 @@ pub struct PredictiveMasterConfig {
     pub lambda: f64,
     /// Whether to render the spring adaptor until the estimate has settled. Default true.
     pub safe_start: bool,
+    /// Time over which each transition is ramped (s): the cross-fade from the safe start to the
+    /// model, and the fade-in of a contact that arrives while the master is already past it.
+    /// Default 0.1 s; 0 switches at once.
+    pub ramp_time: f64,
+    /// The energy bound on the rendered force; `None` renders without one (only for showing what
+    /// it prevents). Default on.
+    pub energy_bound: Option<EnergyBound>,
+}
+
+/// The predictive master's energy bound: a tank on the master side, charged with the exact work
+/// the master does on the operator's hand (`F(k-1) . (x(k) - x(k-1))`: pressing into the rendered
+/// tissue fills it, the tissue pushing back empties it), through which the rendered force passes
+/// as through the two-layer passivity layer (docs/passivity.md): scaled so that its predicted work
+/// never takes the tank below its floor. A passive model (a spring, a damper) only ever gives back
+/// what it took; an estimate that would generate energy (a negative damping, a stiffness raised
+/// while compressed, a contact point that jumps) is cut.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnergyBound {
+    /// Energy the tank starts with (J). Default 2 mJ.
+    pub initial: f64,
+    /// Ceiling (J): the most the operator can store in the rendered tissue to be given back later.
+    /// Default 20 mJ.
+    pub tank_max: f64,
+    /// Floor (J), kept for the work prediction's error. Default 0.5 mJ.
+    pub tank_min: f64,
+    /// Effective mass of the master for the work prediction (kg). Default 0.2.
+    pub mass: f64,
+}
+
+impl Default for EnergyBound {
+    fn default() -> Self {
+        EnergyBound {
+            initial: 0.002,
+            tank_max: 0.020,
+            tank_min: 0.0005,
+            mass: 0.2,
+        }
+    }
 }
 
 impl Default for PredictiveMasterConfig {
@@ -132,6 +180,8 @@ impl Default for PredictiveMasterConfig {
             adaptor: SpringAdaptorConfig::default(),
             lambda: 0.995,
             safe_start: true,
+            ramp_time: 0.1,
+            energy_bound: Some(EnergyBound::default()),
         }
     }
 }
@@ -148,7 +198,7 @@ pub enum RenderMode {
 }
 
 /// The master half of the predictive pipeline (either model: the kind travels in the messages).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug)]
 pub struct PredictiveMaster {
     config: PredictiveMasterConfig,
     normal: Vec3,
@@ -159,6 +209,13 @@ pub struct PredictiveMaster {
     updates: u64,
     safe_start_updates: u64,
     mode: RenderMode,
+    /// When the model was first rendered after the safe start, and when the current contact arrived
+    /// (s).
+    model_since: Option<f64>,
+    contact_since: Option<f64>,
+    /// Model messages whose parameters were projected.
+    projections: u64,
+    energy: Option<SideEnergy>,
 }
 
 impl PredictiveMaster {
@@ -170,6 +227,27 @@ impl PredictiveMaster {
                 config.lambda
             )));
         }
+        if !(config.ramp_time.is_finite() && config.ramp_time >= 0.0) {
+            return Err(Error::invalid(format!(
+                "predictive master: ramp_time must be finite and >= 0 s, got {}",
+                config.ramp_time
+            )));
+        }
+        let energy = match config.energy_bound {
+            Some(b) => {
+                if !(b.mass.is_finite() && b.mass > 0.0) {
+                    return Err(Error::invalid(format!(
+                        "predictive master: energy bound mass must be finite and > 0 kg, got {}",
+                        b.mass
+                    )));
+                }
+                let tank = EnergyTank::new(b.initial, 0.0, Some(b.tank_max))
+                    .and_then(|t| t.with_floor(b.tank_min))
+                    .map_err(|e| Error::invalid(format!("predictive master energy bound: {e}")))?;
+                Some(SideEnergy::new(tank, Layer::TwoLayer, true, b.mass))
+            }
+            None => None,
+        };
         let adaptor = SpringAdaptorMaster::new(config.adaptor, dt)?;
         // 2 / (1 - lambda), robust to the round-off of 1 - lambda (400 at 0.995, not 401).
         let safe = (2.0 / (1.0 - config.lambda) - 1e-6).ceil() as u64;
@@ -182,8 +260,22 @@ impl PredictiveMaster {
             updates: 0,
             safe_start_updates: if config.safe_start { safe } else { 0 },
             mode: RenderMode::SafeStart,
+            model_since: None,
+            contact_since: None,
+            projections: 0,
+            energy,
             config,
         })
+    }
+
+    /// Model messages whose parameters had to be projected onto the physical range.
+    pub fn projections(&self) -> u64 {
+        self.projections
+    }
+
+    /// The energy bound's tank, published every tick (`None` without a bound).
+    pub fn tank_probe(&self) -> Option<Arc<TankProbe>> {
+        self.energy.as_ref().map(SideEnergy::tank_probe)
     }
 
     /// Accepted estimator updates after which the model is rendered.
@@ -221,9 +313,17 @@ impl MasterHalf for PredictiveMaster {
             } = *m
                 && let Some((p, updates)) = ModelParams::from_message(kind, &params)
             {
+                let (p, projected) = p.projected();
+                self.projections += u64::from(projected);
                 self.model = Some(p);
                 self.updates = updates;
-                self.contact = (kind & MODEL_IN_CONTACT != 0).then_some(contact);
+                let arrived = kind & MODEL_IN_CONTACT != 0;
+                if !arrived {
+                    self.contact_since = None;
+                } else if self.contact.is_none() {
+                    self.contact_since = Some(ctx.t);
+                }
+                self.contact = arrived.then_some(contact);
             }
         }
         let _ = self.velocity.set_dt(ctx.dt);
@@ -231,24 +331,48 @@ impl MasterHalf for PredictiveMaster {
         let map = self.config.adaptor.map;
         let max = self.config.adaptor.max_force;
         let n = self.normal;
+        let ramp = |since: Option<f64>| match since {
+            Some(t0) if self.config.ramp_time > 0.0 => {
+                ((ctx.t - t0) / self.config.ramp_time).clamp(0.0, 1.0)
+            }
+            _ => 1.0,
+        };
         let mut depth = 0.0;
         let mut rendered = 0.0;
-        if self.updates < self.safe_start_updates {
+        let desired = if self.updates < self.safe_start_updates {
             self.mode = RenderMode::SafeStart;
-            ctx.force = adaptor;
-        } else if let (Some(p), Some(c)) = (self.model, self.contact) {
-            self.mode = RenderMode::Model;
-            depth = -(map.position_to_slave(ctx.master.position) - c).dot(n);
-            let rate = -map.velocity_to_slave(v).dot(n);
-            let f = p.force(depth, rate);
-            // NaN (a hostile message) renders nothing.
-            rendered = if f > 0.0 { f.min(max) } else { 0.0 };
-            ctx.force = clamp_norm(map.force_to_master(n * rendered), max);
+            adaptor
         } else {
-            self.mode = RenderMode::Free;
-            ctx.force = Vec3::ZERO;
+            let model_since = *self.model_since.get_or_insert(ctx.t);
+            let model = if let (Some(p), Some(c)) = (self.model, self.contact) {
+                self.mode = RenderMode::Model;
+                depth = -(map.position_to_slave(ctx.master.position) - c).dot(n);
+                let rate = -map.velocity_to_slave(v).dot(n);
+                let f = p.force(depth, rate);
+                // NaN (a hostile message) renders nothing.
+                rendered = if f > 0.0 { f.min(max) } else { 0.0 } * ramp(self.contact_since);
+                clamp_norm(map.force_to_master(n * rendered), max)
+            } else {
+                self.mode = RenderMode::Free;
+                Vec3::ZERO
+            };
+            // The safe start cross-fades into the model.
+            let w = ramp(Some(model_since));
+            clamp_norm(adaptor * (1.0 - w) + model * w, max)
+        };
+        ctx.force = desired;
+        let mut tank = 0.0;
+        if let Some(books) = &mut self.energy {
+            let committed = ctx.master.force;
+            let (x, vm) = (ctx.master.position, ctx.master.velocity);
+            let h = books.account(x, vm, committed, ctx.t, ctx.dt, ctx.outbox);
+            let d = books.limit(desired, committed, vm, h);
+            let last = ctx.safety.map_or(committed, |s| s.last());
+            ctx.force = books.agree(d.tau_pl, ctx.applied_force(d.tau_pl), last, &d);
+            books.publish();
+            tank = h;
         }
-        ctx.aux = [self.mode as u8 as f64, depth, rendered, self.adaptor.k1()];
+        ctx.aux = [self.mode as u8 as f64, depth, rendered, tank];
         post(
             ctx.outbox,
             Message::MasterState {
@@ -260,7 +384,7 @@ impl MasterHalf for PredictiveMaster {
     }
 
     fn aux_names(&self) -> [&'static str; 4] {
-        ["mode", "depth", "model_force", "k1"]
+        ["mode", "depth", "model_force", "tank_energy"]
     }
 }
 
@@ -280,6 +404,16 @@ mod tests {
     }
 
     fn tick(m: &mut PredictiveMaster, z: f64, vz: f64, inbox: &[Message]) -> (Vec3, [f64; 4]) {
+        tick_at(m, 0.0, z, vz, inbox)
+    }
+
+    fn tick_at(
+        m: &mut PredictiveMaster,
+        t: f64,
+        z: f64,
+        vz: f64,
+        inbox: &[Message],
+    ) -> (Vec3, [f64; 4]) {
         let master = MasterState {
             position: Vec3::new(0.0, 0.0, z),
             velocity: Vec3::new(0.0, 0.0, vz),
@@ -287,7 +421,7 @@ mod tests {
         };
         let mut outbox = Outbox::new();
         let mut ctx = MasterContext {
-            t: 0.0,
+            t,
             dt: 5e-3,
             master: &master,
             cutaneous: None,
@@ -304,9 +438,18 @@ mod tests {
         out
     }
 
+    /// Without ramps and energy bound: the model as rendered.
+    fn plain() -> PredictiveMasterConfig {
+        PredictiveMasterConfig {
+            ramp_time: 0.0,
+            energy_bound: None,
+            ..Default::default()
+        }
+    }
+
     #[test]
     fn renders_the_model_at_its_own_kinematics_after_the_safe_start() {
-        let mut m = PredictiveMaster::new(PredictiveMasterConfig::default(), 5e-3).unwrap();
+        let mut m = PredictiveMaster::new(plain(), 5e-3).unwrap();
         assert_eq!(m.safe_start_updates(), 400);
         let k = 0.1 * 1000f64.powf(1.5); // 0.1 N/mm^1.5
         // 399 updates: still the spring adaptor, which has no slave state yet: zero.
@@ -337,7 +480,7 @@ mod tests {
 
     #[test]
     fn velocity_is_filtered_at_5_hz() {
-        let mut m = PredictiveMaster::new(PredictiveMasterConfig::default(), 5e-3).unwrap();
+        let mut m = PredictiveMaster::new(plain(), 5e-3).unwrap();
         let k = 0.1 * 1000f64.powf(1.5);
         // Moving deeper at 10 mm/s for a long time: the filtered velocity is the true one.
         let mut f = Vec3::ZERO;
@@ -350,5 +493,103 @@ mod tests {
         // A velocity step is not passed at once.
         let f2 = tick(&mut m, -0.006, 0.0, &[]).0;
         assert!(f2.z > 0.9 * expected && f2.z < expected);
+    }
+
+    #[test]
+    fn parameters_are_projected_and_counted() {
+        let mut m = PredictiveMaster::new(plain(), 5e-3).unwrap();
+        let hostile = Message::Model {
+            t: 0.0,
+            kind: ModelKind::HuntCrossley.id() | MODEL_IN_CONTACT,
+            params: [3162.0, -5000.0, 4.2, 1000.0],
+            contact: Vec3::new(0.0, 0.0, -0.002),
+        };
+        tick(&mut m, -0.006, 0.0, &[hostile]);
+        let p = m.model().unwrap();
+        assert_eq!((p.stiffness, p.damping, p.exponent), (3162.0, 0.0, 3.0));
+        assert_eq!(m.projections(), 1);
+        // Retracting at 10 mm/s: a negative damping would have cut the force; projected, it is
+        // the stiffness term alone, 3162 * 0.004^3 N.
+        let (f, _) = tick(&mut m, -0.006, 0.01, &[]);
+        assert!((f.z - 3162.0 * 0.004f64.powi(3)).abs() < 1e-9, "{f}");
+        tick(&mut m, -0.006, 0.0, &[model_message(1000.0, true, 3162.0)]);
+        assert_eq!(m.projections(), 1, "a physical estimate is not counted");
+    }
+
+    /// The contact flag arrives 0.2 s late, with the master already 4 mm past the contact point:
+    /// the force is faded in over `ramp_time` instead of jumping to 0.8 N.
+    #[test]
+    fn a_late_contact_is_faded_in() {
+        let cfg = PredictiveMasterConfig {
+            energy_bound: None,
+            ..Default::default()
+        };
+        let mut m = PredictiveMaster::new(cfg, 5e-3).unwrap();
+        let k = 0.1 * 1000f64.powf(1.5);
+        let full = 0.1 * 4f64.powf(1.5);
+        // The model has been rendered (out of contact) for a while.
+        for i in 0..40 {
+            let t = 0.8 + i as f64 * 5e-3;
+            tick_at(&mut m, t, -0.006, 0.0, &[model_message(1000.0, false, k)]);
+        }
+        let mut forces = Vec::new();
+        for i in 0..40 {
+            let t = 1.0 + i as f64 * 5e-3;
+            let (f, _) = tick_at(&mut m, t, -0.006, 0.0, &[model_message(1000.0, true, k)]);
+            forces.push(f.z);
+        }
+        assert_eq!(forces[0], 0.0);
+        // Linear over 0.1 s = 20 ticks: a twentieth of the force per tick.
+        assert!((forces[10] - full * 0.5).abs() < 1e-9, "{}", forces[10]);
+        assert!((forces[20] - full).abs() < 1e-9, "{}", forces[20]);
+        assert!(
+            forces
+                .windows(2)
+                .all(|w| w[1] - w[0] <= full / 20.0 + 1e-12)
+        );
+    }
+
+    /// The safe start cross-fades into the model rather than switching: the adaptor renders the
+    /// slave's 1 N at 399 updates, the model 0.8 N from 400 on.
+    #[test]
+    fn the_safe_start_cross_fades_into_the_model() {
+        let cfg = PredictiveMasterConfig {
+            energy_bound: None,
+            ..Default::default()
+        };
+        let mut m = PredictiveMaster::new(cfg, 5e-3).unwrap();
+        let k = 0.1 * 1000f64.powf(1.5);
+        let slave = Message::SlaveState {
+            t: 0.0,
+            position: Vec3::new(0.0, 0.0, -0.006),
+            velocity: Vec3::ZERO,
+            force: Vec3::new(0.0, 0.0, 1.0),
+        };
+        let mut f0 = Vec3::ZERO;
+        for i in 0..100 {
+            let t = i as f64 * 5e-3;
+            f0 = tick_at(
+                &mut m,
+                t,
+                -0.006,
+                0.0,
+                &[slave, model_message(399.0, true, k)],
+            )
+            .0;
+        }
+        let (f1, _) = tick_at(
+            &mut m,
+            0.5,
+            -0.006,
+            0.0,
+            &[slave, model_message(400.0, true, k)],
+        );
+        let (f2, _) = tick_at(&mut m, 0.55, -0.006, 0.0, &[slave]);
+        let (f3, _) = tick_at(&mut m, 0.6, -0.006, 0.0, &[slave]);
+        let model = 0.1 * 4f64.powf(1.5);
+        assert!(f0.z > 0.9, "{f0}");
+        assert!((f1.z - f0.z).abs() < 0.1, "no jump: {f0} -> {f1}");
+        assert!((f2.z - (0.5 * f0.z + 0.5 * model)).abs() < 0.05, "{f2}");
+        assert!((f3.z - model).abs() < 1e-9, "{f3}");
     }
 }

@@ -88,6 +88,24 @@ impl ModelParams {
         }
     }
 
+    /// These parameters projected onto the physical range a renderer may use, and whether anything
+    /// was changed: `K >= 0`, `B >= 0` (a negative damping would push along the motion), and
+    /// Hunt-Crossley's `n` within [1, 3] (Kelvin-Voigt's is 1).
+    #[must_use]
+    pub fn projected(&self) -> (ModelParams, bool) {
+        let (lo, hi) = match self.kind {
+            ModelKind::KelvinVoigt => (1.0, 1.0),
+            ModelKind::HuntCrossley => (1.0, 3.0),
+        };
+        let p = ModelParams {
+            kind: self.kind,
+            stiffness: self.stiffness.max(0.0),
+            damping: self.damping.max(0.0),
+            exponent: self.exponent.clamp(lo, hi),
+        };
+        (p, p != *self)
+    }
+
     /// As the four `params` of a `Message::Model`: `[K, B, n, accepted updates]`.
     pub fn to_message(&self, updates: u64) -> [f64; 4] {
         [self.stiffness, self.damping, self.exponent, updates as f64]
