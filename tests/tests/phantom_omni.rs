@@ -487,51 +487,68 @@ fn state_is_read_and_force_written_only_inside_frames() {
 /// off at once, and the error is reported with its cause.
 #[test]
 fn a_frame_whose_begin_fails_sends_no_force() {
-    let hd = Hd::new();
-    hd.hold([0.0, 0.0, 0.0], 2000.0);
-    let mut dev = plugin().open("default", &hd.config("")).unwrap();
-    dev.start(1000.0).unwrap();
-    let m = haptix::device::master_of(dev.as_mut()).unwrap();
-    m.exchange(Some(&push(0.4, 0.0, 0.0))).unwrap();
-    hd.frames(3);
-    assert_eq!(hd.probe().0, Vec3::new(0.4, 0.0, 0.0));
-    hd.clear_log();
-    hd.fail("hdBeginFrame", HD_COMM_ERROR, 7, -1);
-    std::thread::sleep(Duration::from_millis(20));
-    let log = hd.log();
-    let first = log
-        .iter()
-        .position(|l| l == "hdBeginFrame(1) -> HD_COMM_ERROR")
-        .expect("a failed begin");
-    // From the failed begin on, every frame fails: nothing may be set or ended.
-    for l in &log[first..] {
-        assert!(
-            !l.starts_with("hdSetDoublev") && !l.starts_with("hdEndFrame"),
-            "{l} after a failed hdBeginFrame: {:?}",
-            &log[first..]
-        );
-    }
-    let next_begin = log[first + 1..]
-        .iter()
-        .position(|l| l.starts_with("hdBeginFrame"))
-        .map_or(log.len(), |i| i + first + 1);
-    assert!(
-        log[first..next_begin]
-            .iter()
-            .any(|l| l == "hdDisable(0x4000)"),
-        "output off right after the failed begin: {:?}",
-        &log[first..next_begin]
-    );
-    assert_eq!(hd.probe().0, Vec3::ZERO);
-    let e = m.exchange(Some(&push(0.4, 0.0, 0.0))).unwrap_err();
-    assert_eq!(e.kind(), ErrorKind::Faulted, "{e}");
-    let msg = e.to_string();
-    for part in [
-        "communication with the Omni failed",
-        "hdBeginFrame raised HD_COMM_ERROR 0x0302, internal code 7",
-        "forces are off",
+    // hdBeginFrame's errors as hdDefines.h numbers them, each with the words the user gets.
+    for (code, name, words) in [
+        (
+            HD_COMM_ERROR,
+            "HD_COMM_ERROR 0x0302",
+            "communication with the Omni failed",
+        ),
+        (
+            0x0304,
+            "HD_TIMER_ERROR 0x0304",
+            "servo loop could not start or keep its timer",
+        ),
+        (0x0300, "HD_DEVICE_FAULT 0x0300", "the Omni did not respond"),
     ] {
-        assert!(msg.contains(part), "`{part}` missing from: {msg}");
+        let hd = Hd::new();
+        hd.hold([0.0, 0.0, 0.0], 2000.0);
+        let mut dev = plugin().open("default", &hd.config("")).unwrap();
+        dev.start(1000.0).unwrap();
+        let m = haptix::device::master_of(dev.as_mut()).unwrap();
+        m.exchange(Some(&push(0.4, 0.0, 0.0))).unwrap();
+        hd.frames(3);
+        assert_eq!(hd.probe().0, Vec3::new(0.4, 0.0, 0.0));
+        hd.clear_log();
+        hd.fail("hdBeginFrame", code, 7, -1);
+        // Until two begins have failed (the scheduler is real: poll).
+        let failed = format!("hdBeginFrame(1) -> {}", &name[..name.find(' ').unwrap()]);
+        let end = Instant::now() + Duration::from_secs(2);
+        let log = loop {
+            let log = hd.log();
+            if log.iter().filter(|l| **l == failed).count() >= 2 {
+                break log;
+            }
+            assert!(Instant::now() < end, "no failed begin: {log:?}");
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        let first = log.iter().position(|l| *l == failed).unwrap();
+        // From the failed begin on, every frame fails: nothing may be set or ended.
+        for l in &log[first..] {
+            assert!(
+                !l.starts_with("hdSetDoublev") && !l.starts_with("hdEndFrame"),
+                "{l} after a failed hdBeginFrame: {:?}",
+                &log[first..]
+            );
+        }
+        let next = first + 1 + log[first + 1..].iter().position(|l| *l == failed).unwrap();
+        assert!(
+            log[first..next].iter().any(|l| l == "hdDisable(0x4000)"),
+            "output off right after the failed begin: {:?}",
+            &log[first..next]
+        );
+        assert_eq!(hd.probe().0, Vec3::ZERO);
+        assert!(!hd.force_output());
+        let e = m.exchange(Some(&push(0.4, 0.0, 0.0))).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Faulted, "{e}");
+        let msg = e.to_string();
+        for part in [
+            words,
+            &format!("hdBeginFrame raised {name}, internal code 7"),
+            "forces are off",
+        ] {
+            assert!(msg.contains(part), "`{part}` missing from: {msg}");
+        }
     }
 }
 
@@ -649,8 +666,14 @@ fn messages_carry_one_prefix() {
     let m = haptix::device::master_of(dev.as_mut()).unwrap();
     m.exchange(None).unwrap();
     hd.fail("hdBeginFrame", HD_COMM_ERROR, 3, -1);
-    std::thread::sleep(Duration::from_millis(10));
-    let msg = m.exchange(None).unwrap_err().to_string();
+    let end = Instant::now() + Duration::from_secs(2);
+    let msg = loop {
+        match m.exchange(None) {
+            Err(e) => break e.to_string(),
+            Ok(_) => assert!(Instant::now() < end, "the failed begin was never reported"),
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
     assert!(
         msg.starts_with(
             "device default is faulted: phantom-omni: communication with the Omni failed"
