@@ -1000,6 +1000,49 @@ fn close_zeroes_force_disables_output_then_stops_unschedules_disables() {
     assert_eq!(hd.status(), (false, false));
 }
 
+/// Rule: close checks each call of its sequence and reports the first failure with its own HD
+/// error; a scheduler that did not stop still gets its callback unscheduled (and the plugin keeps
+/// the callback's data alive rather than free it under a running scheduler).
+#[test]
+fn close_reports_its_own_hd_errors() {
+    let hd = Hd::new();
+    let cfg = haptix_phantom_omni::OmniConfig {
+        library: Some(hd.path.clone()),
+        watchdog_ms: 200.0,
+        ..Default::default()
+    };
+    let dev = haptix_phantom_omni::OmniDevice::open("default", &cfg).unwrap();
+    hd.clear_log();
+    hd.fail("hdStopScheduler", 0x0304, 2, 1);
+    let msg = dev.close().unwrap_err().to_string();
+    assert!(
+        msg.contains("phantom-omni: closing: ")
+            && msg.contains("hdStopScheduler raised HD_TIMER_ERROR 0x0304, internal code 2"),
+        "{msg}"
+    );
+    let log = without_frames(&hd.log());
+    assert_eq!(
+        log,
+        [
+            "hdStopScheduler -> HD_TIMER_ERROR",
+            "hdUnschedule(1)",
+            "hdDisableDevice(1) -> HD_INVALID_OPERATION",
+        ]
+    );
+    // The scheduler still runs, without the callback: no frame any more.
+    let frames = hd.probe().1;
+    std::thread::sleep(Duration::from_millis(20));
+    assert_eq!(hd.probe().1, frames);
+    assert_eq!(hd.status(), (true, true));
+    // SAFETY: `void hdStopScheduler(void)`, `void hdDisableDevice(HHD)`: the cleanup the plugin could
+    // not do, before the library is unloaded.
+    unsafe {
+        hd.f::<unsafe extern "C" fn()>("hdStopScheduler")();
+        hd.f::<unsafe extern "C" fn(c_uint)>("hdDisableDevice")(1);
+    }
+    assert_eq!(hd.status(), (false, false));
+}
+
 /// Rule: one scheduler per process: a second Omni through the same HD library is refused before
 /// any HD call, and the first one is untouched.
 #[test]

@@ -1,8 +1,8 @@
 //! [`OmniDevice`]: a Phantom Omni driven through OpenHaptics HD, bridged to the haptix servo loop.
 
 use std::ffi::{CString, c_uint, c_void};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU8, AtomicU32, AtomicU64, Ordering, fence};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
@@ -317,14 +317,71 @@ impl Shared {
     }
 }
 
+/// HD's reference to the shared state: the pointer given to `hdScheduleAsynchronous`, from
+/// `Arc::into_raw`. It is given back only once HD can no longer run the callback (the scheduler
+/// stopped and the callback unscheduled without an error); otherwise it is kept for good, so that a
+/// callback HD may still run never sees freed memory.
+struct HdRef(usize);
+
+impl HdRef {
+    fn new(shared: &Arc<Shared>) -> HdRef {
+        HdRef(Arc::into_raw(Arc::clone(shared)) as usize)
+    }
+
+    fn data(&self) -> *mut c_void {
+        self.0 as *mut c_void
+    }
+
+    /// Gives HD's reference back; dropping an `HdRef` without this keeps it (a deliberate leak).
+    fn give_back(self) {
+        // SAFETY: the pointer came from `Arc::into_raw` in `new`, and `self` is consumed, so it is
+        // turned back into an Arc once; HD no longer calls the callback with it (the caller's rule).
+        drop(unsafe { Arc::from_raw(self.0 as *const Shared) });
+    }
+}
+
+/// Ends HD's use of the callback: `hdStopScheduler` (when it was started), then `hdUnschedule`
+/// (when it was scheduled), each checked; gives `hd_ref` back only when both succeeded. Returns the
+/// first error, described.
+fn end_schedule(
+    hd: &Hd,
+    started: bool,
+    scheduled: Option<hd::SchedulerHandle>,
+    hd_ref: Option<HdRef>,
+) -> Option<String> {
+    let mut first = None;
+    if started {
+        // SAFETY: `void hdStopScheduler(void)`; after it returns the callback no longer runs.
+        unsafe { (hd.stop_scheduler)() };
+        if let Some(e) = hd.take_error() {
+            first = Some(hd.describe("hdStopScheduler", &e));
+        }
+    }
+    if let Some(s) = scheduled {
+        // SAFETY: `void hdUnschedule(HDSchedulerHandle)` with the handle hdScheduleAsynchronous gave.
+        unsafe { (hd.unschedule)(s) };
+        if let Some(e) = hd.take_error()
+            && first.is_none()
+        {
+            first = Some(hd.describe("hdUnschedule", &e));
+        }
+    }
+    if first.is_none()
+        && let Some(r) = hd_ref
+    {
+        r.give_back();
+    }
+    first
+}
+
 /// The asynchronous servo callback given to `hdScheduleAsynchronous`.
 unsafe extern "C" fn servo_callback(data: *mut c_void) -> hd::CallbackCode {
     if data.is_null() {
         return hd::HD_CALLBACK_DONE;
     }
-    // SAFETY: `data` is the device's boxed `Shared`, which lives until after `hdStopScheduler` and
-    // `hdUnschedule` have returned (Opening / OmniDevice::shutdown), so it is valid whenever HD
-    // calls us.
+    // SAFETY: `data` is HD's reference to the device's `Shared` (HdRef), kept alive until
+    // `hdStopScheduler` and `hdUnschedule` have returned without an error, so it is valid whenever
+    // HD calls us.
     let shared = unsafe { &*(data as *const Shared) };
     if std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| shared.frame())).is_err() {
         // Never unwind into HD; latch zero force with output off.
@@ -378,21 +435,18 @@ struct Opening {
     handle: hd::Hhd,
     scheduled: Option<hd::SchedulerHandle>,
     started: bool,
+    hd_ref: Option<HdRef>,
 }
 
 impl Opening {
     fn undo(&mut self) {
         let hd = &self.hd;
-        if std::mem::take(&mut self.started) {
-            // SAFETY: `void hdStopScheduler(void)`; no callback runs after it returns.
-            unsafe { (hd.stop_scheduler)() };
-            let _ = hd.take_error();
-        }
-        if let Some(s) = self.scheduled.take() {
-            // SAFETY: `void hdUnschedule(HDSchedulerHandle)` with the handle scheduled here.
-            unsafe { (hd.unschedule)(s) };
-            let _ = hd.take_error();
-        }
+        let _ = end_schedule(
+            hd,
+            std::mem::take(&mut self.started),
+            self.scheduled.take(),
+            self.hd_ref.take(),
+        );
         if self.handle != hd::HD_INVALID_HANDLE {
             // SAFETY: `void hdDisableDevice(HHD)` on the handle initialised here.
             unsafe { (hd.disable_device)(self.handle) };
@@ -420,7 +474,8 @@ impl Drop for Opening {
 /// after `start`), the callback sends zero force. Closing: zero force and output off in a last
 /// frame, `hdStopScheduler`, `hdUnschedule`, `hdDisableDevice`.
 pub struct OmniDevice {
-    shared: Box<Shared>,
+    shared: Arc<Shared>,
+    hd_ref: Option<HdRef>,
     scheduled: hd::SchedulerHandle,
     info: DeviceInfo,
     cfg: OmniConfig,
@@ -498,6 +553,7 @@ impl OmniDevice {
             handle,
             scheduled: None,
             started: false,
+            hd_ref: None,
         };
         if let Some(e) = hd.take_error() {
             let call = format!("hdInitDevice({shown})");
@@ -588,8 +644,7 @@ impl OmniDevice {
             Aabb::centered(Vec3::new(0.08, 0.06, 0.035))
         };
 
-        // Declared before the steps that hand it to HD, so that it outlives their undoing.
-        let shared = Box::new(Shared {
+        let shared = Arc::new(Shared {
             hd,
             handle,
             epoch: Instant::now(),
@@ -611,11 +666,10 @@ impl OmniDevice {
             fault_call: AtomicU8::new(Call::None as u8),
             watchdog_fired: AtomicBool::new(false),
         });
-        // `opening` was declared before `shared`; move it after so that it drops first.
-        let mut opening = opening;
-
-        // 4. The servo callback.
-        let data = &*shared as *const Shared as *mut c_void;
+        // 4. The servo callback, with HD's own reference to the shared state.
+        let hd_ref = HdRef::new(&shared);
+        let data = hd_ref.data();
+        opening.hd_ref = Some(hd_ref);
         // SAFETY: `HDSchedulerHandle hdScheduleAsynchronous(HDSchedulerCallback, void*, HDushort)`;
         // the callback has the HDSchedulerCallback signature and `data` outlives the schedule.
         let scheduled = unsafe {
@@ -639,7 +693,7 @@ impl OmniDevice {
         opening.started = true;
 
         // 6. Calibration, checked by the callback in its first frame.
-        let sh = &*shared;
+        let sh = &shared;
         if !wait_until(Duration::from_millis(1000), || {
             sh.calibration.load(Ordering::Acquire) != CALIBRATION_PENDING
         }) {
@@ -676,6 +730,7 @@ impl OmniDevice {
         opening.started = false;
         opening.scheduled = None;
         opening.handle = hd::HD_INVALID_HANDLE;
+        let hd_ref = opening.hd_ref.take();
         drop(opening);
 
         let name = format!(
@@ -689,6 +744,7 @@ impl OmniDevice {
         );
         Ok(OmniDevice {
             shared,
+            hd_ref,
             scheduled,
             info: DeviceInfo {
                 id,
@@ -758,23 +814,14 @@ impl OmniDevice {
             sh.shutdown_ack.load(Ordering::Acquire) && !sh.enabled.load(Ordering::Acquire)
         });
         let hd = &self.lib.hd;
-        let mut first: Option<String> = None;
-        let mut check = |call: &str| {
-            if let Some(e) = hd.take_error()
-                && first.is_none()
-            {
-                first = Some(hd.describe(call, &e));
-            }
-        };
-        // SAFETY: `void hdStopScheduler(void)`; after it returns the callback no longer runs.
-        unsafe { (hd.stop_scheduler)() };
-        check("hdStopScheduler");
-        // SAFETY: `void hdUnschedule(HDSchedulerHandle)` with the callback scheduled at open.
-        unsafe { (hd.unschedule)(self.scheduled) };
-        check("hdUnschedule");
+        let mut first = end_schedule(hd, true, Some(self.scheduled), self.hd_ref.take());
         // SAFETY: `void hdDisableDevice(HHD)` on the device initialised at open.
         unsafe { (hd.disable_device)(self.shared.handle) };
-        check("hdDisableDevice");
+        if let Some(e) = hd.take_error()
+            && first.is_none()
+        {
+            first = Some(hd.describe("hdDisableDevice", &e));
+        }
         release(&self.key);
         first
     }
