@@ -386,3 +386,155 @@ fn with_the_guards_opted_out_sigterm_leaves_the_last_force_on() {
         "{probe:?}"
     );
 }
+
+/// The Phantom Omni plugin file against the stand-in HD library, its calls logged to a file.
+struct Omni {
+    lib: PathBuf,
+    log: PathBuf,
+}
+
+impl Omni {
+    fn new(dir: &Path) -> Omni {
+        let lib = dir.join("libHD.so");
+        std::fs::copy(built_library("haptix_standin_hd"), &lib).unwrap();
+        built_library("haptix_phantom_omni_plugin");
+        Omni {
+            lib,
+            log: dir.join("hd.log"),
+        }
+    }
+
+    fn envs(&self, cmd: &mut Command) {
+        cmd.env("HAPTIX_HD_LIB", &self.lib)
+            .env("HAPTIX_STANDIN_HD_LOG_FILE", &self.log);
+    }
+
+    /// Zero force and output off in a last frame, then the scheduler stopped and the device
+    /// disabled, in that order, at the very end.
+    fn assert_closed(&self) {
+        let log = lines(&self.log);
+        let stop = log
+            .iter()
+            .position(|l| l == "hdStopScheduler")
+            .unwrap_or_else(|| panic!("no hdStopScheduler:\n{}", tail(&log)));
+        let last_force = log[..stop]
+            .iter()
+            .rev()
+            .find(|l| l.starts_with("hdSetDoublev(HD_CURRENT_FORCE"));
+        assert_eq!(
+            last_force.map(String::as_str),
+            Some("hdSetDoublev(HD_CURRENT_FORCE,0,0,0)"),
+            "{}",
+            tail(&log)
+        );
+        assert!(
+            log[..stop].iter().any(|l| l == "hdDisable(0x4000)"),
+            "{}",
+            tail(&log)
+        );
+        assert_eq!(
+            log[stop..],
+            ["hdStopScheduler", "hdUnschedule(1)", "hdDisableDevice(1)"],
+            "{}",
+            tail(&log)
+        );
+    }
+}
+
+#[test]
+fn sigterm_zeroes_and_closes_a_phantom_omni_in_hd_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let omni = Omni::new(dir.path());
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_hold-force"));
+    cmd.arg("wait")
+        .args(["sim", "master", ""])
+        .args(["phantom-omni", "default", "watchdog_ms = 1000.0"])
+        .env_remove("HAPTIX_PLUGIN_PATH")
+        .env_remove("HAPTIX_NO_PROCESS_GUARDS");
+    omni.envs(&mut cmd);
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_running(&mut child);
+    let pushing = lines(&omni.log);
+    assert!(
+        pushing
+            .iter()
+            .any(|l| l.starts_with("hdSetDoublev(HD_CURRENT_FORCE,0,0,0.")),
+        "force up before the signal:\n{}",
+        tail(&pushing)
+    );
+    kill(&child, "TERM");
+    let (status, stderr) = finish(child);
+    assert_eq!(status.signal(), Some(15), "{stderr}");
+    omni.assert_closed();
+    assert!(
+        stderr.contains("device default of plugin phantom-omni: force zeroed, stopped, closed"),
+        "{stderr}"
+    );
+}
+
+/// The program of the issue: `teleop master --plugin phantom-omni` (no `--device`) ended by SIGTERM
+/// ends by SIGTERM (exit status 143) with the Omni zeroed, stopped and closed.
+#[test]
+fn teleop_with_a_phantom_omni_ends_by_sigterm_with_the_device_closed() {
+    let dir = tempfile::tempdir().unwrap();
+    let omni = Omni::new(dir.path());
+    let teleop = haptix_tests::example_binary("teleop");
+    let key = dir.path().join("k.key");
+    assert!(
+        Command::new(&teleop)
+            .args(["keygen", "--out"])
+            .arg(&key)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let mut cmd = Command::new(&teleop);
+    cmd.args(["master", "--listen", "127.0.0.1:0", "--no-realtime"])
+        .args([
+            "--plugin",
+            "phantom-omni",
+            "--config",
+            "watchdog_ms = 1000.0",
+        ])
+        .args(["--status-every", "0.1", "--key-file"])
+        .arg(&key)
+        .env_remove("HAPTIX_PLUGIN_PATH")
+        .env_remove("HAPTIX_NO_PROCESS_GUARDS");
+    omni.envs(&mut cmd);
+    let child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Running: the HD scheduler is writing forces every millisecond.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while lines(&omni.log)
+        .iter()
+        .filter(|l| l.starts_with("hdSetDoublev(HD_CURRENT_FORCE"))
+        .count()
+        < 200
+    {
+        assert!(
+            Instant::now() < deadline,
+            "teleop never ran:\n{}",
+            tail(&lines(&omni.log))
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    kill(&child, "TERM");
+    let (status, stderr) = finish(child);
+    assert_eq!(
+        status.signal(),
+        Some(15),
+        "exit status 143 in a shell: {stderr}"
+    );
+    omni.assert_closed();
+    assert!(
+        stderr.contains("shutdown (SIGTERM): device default of plugin phantom-omni"),
+        "{stderr}"
+    );
+}
