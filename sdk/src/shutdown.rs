@@ -10,7 +10,7 @@
 //!   servo loop sees it at its next tick, commands zero, stops its devices and closes them on its own
 //!   thread — waits up to [`GRACE`] for the loops, zeroes, stops and closes whatever is still open
 //!   itself, and re-raises the signal with its default disposition, so the exit status stays 128+N
-//!   (143 for SIGTERM).
+//!   (143 for SIGTERM). A second signal while this runs ends the process at once.
 //! - **`exit()`** (a C host's, `std::process::exit`, or a return from `main`): an `atexit` handler
 //!   does the same for what is still open (and re-raises a signal caught meanwhile).
 //! - **Panics**: with `panic = "unwind"` (this workspace's profiles) a panic on the servo thread ends
@@ -585,10 +585,26 @@ mod unix {
         std::thread::Builder::new()
             .name("haptix-shutdown".into())
             .spawn(move || {
-                if let Some(sig) = signals.forever().next() {
+                let mut first = true;
+                for sig in signals.forever() {
+                    if !first {
+                        // A second signal while closing (a vendor call that hangs): end now.
+                        reraise(sig);
+                    }
+                    first = false;
                     SIGNAL.store(sig, Ordering::Release);
-                    let _ = catch_unwind(|| end_of_process("shutdown"));
-                    reraise(sig);
+                    let closer = move || {
+                        let _ = catch_unwind(|| end_of_process("shutdown"));
+                        reraise(sig);
+                    };
+                    // Closing runs on its own thread so that this one keeps listening.
+                    if std::thread::Builder::new()
+                        .name("haptix-closer".into())
+                        .spawn(closer)
+                        .is_err()
+                    {
+                        closer();
+                    }
                 }
             })?;
         // SAFETY: registers a function with C linkage that never unwinds (it catches panics).

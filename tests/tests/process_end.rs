@@ -538,3 +538,68 @@ fn teleop_with_a_phantom_omni_ends_by_sigterm_with_the_device_closed() {
         "{stderr}"
     );
 }
+
+fn hanging(rig: &Rig, mode: &str) -> Child {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_hold-force"));
+    cmd.arg(mode).args(["sim", "master", ""]).args([
+        "probe",
+        "probe",
+        &format!("{}\nhang_stop = 1", rig.probe_config()),
+    ]);
+    rig.envs(&mut cmd);
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_running(&mut child);
+    child
+}
+
+fn wait_for_hanging_stop(rig: &Rig) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !lines(&rig.probe_log()).contains(&"stop (hanging)".to_owned()) {
+        assert!(Instant::now() < deadline, "{:?}", lines(&rig.probe_log()));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A device whose `stop` never returns, on a servo loop: the loop is stuck closing it, but the
+/// watcher's waits are bounded, so the other devices are closed and the process still ends by the
+/// signal.
+#[test]
+fn a_device_hanging_in_a_servo_loop_does_not_hold_the_shutdown_up() {
+    let rig = Rig::new();
+    let child = hanging(&rig, "wait");
+    kill(&child, "TERM");
+    let (status, stderr) = finish(child);
+    assert_eq!(status.signal(), Some(15), "{stderr}");
+    assert!(lines(&rig.probe_log()).contains(&"stop (hanging)".to_owned()));
+    assert!(
+        stderr.contains("device master of plugin sim: force zeroed, stopped, closed"),
+        "{stderr}"
+    );
+}
+
+/// The same device driven from `main` (no servo loop): the watcher closes it itself and hangs in
+/// its `stop` (nothing can interrupt a vendor call); a second signal ends the process at once.
+#[test]
+fn a_second_signal_ends_a_shutdown_held_up_by_a_hanging_device() {
+    let rig = Rig::new();
+    let child = hanging(&rig, "wait-main");
+    kill(&child, "TERM");
+    wait_for_hanging_stop(&rig);
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut child = child;
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "held up by the hanging stop"
+    );
+    kill(&child, "INT");
+    let (status, stderr) = finish(child);
+    assert_eq!(
+        status.signal(),
+        Some(2),
+        "the second signal ended it: {stderr}"
+    );
+}

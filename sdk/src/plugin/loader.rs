@@ -48,7 +48,7 @@ fn refuse(path: &Path, reason: impl Into<String>) -> Error {
 }
 
 /// An error with its sources: libloading's "dlopen failed" carries dlerror's reason as its source.
-fn chain(e: &dyn std::error::Error) -> String {
+pub(crate) fn chain(e: &dyn std::error::Error) -> String {
     let mut out = e.to_string();
     let mut source = e.source();
     while let Some(s) = source {

@@ -4,6 +4,8 @@
 //! has run 200 ticks, and then ends the way it is told:
 //!
 //! - `wait`: sleeps until a signal ends the process;
+//! - `wait-main`: no servo loop: `main` itself exchanges with every device each millisecond until a
+//!   signal ends the process (so the signal watcher, not a loop, closes them);
 //! - `exit`: calls `std::process::exit(7)` from `main` while the loop runs;
 //! - `panic`: the servo task panics on its 300th tick; `main` reports the loop's error and exits 3;
 //! - `return`: stops the loop, leaks the (started) devices and returns from `main`.
@@ -36,12 +38,25 @@ fn main() {
             .unwrap_or_else(|e| panic!("start {plugin} {id}: {e}"));
         devices.push(d);
     }
-    let ticks = Arc::new(AtomicU64::new(0));
-    let counter = ticks.clone();
-    let panic_at = if mode == "panic" { 300 } else { u64::MAX };
     let up = MasterCommand {
         force: Vec3::new(0.0, 0.0, 1.0),
     };
+    if mode == "wait-main" {
+        for k in 0u64.. {
+            for d in devices.iter_mut() {
+                if let Some(m) = d.as_master() {
+                    let _ = m.exchange(Some(&up));
+                }
+            }
+            if k == 200 {
+                println!("RUNNING");
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    let ticks = Arc::new(AtomicU64::new(0));
+    let counter = ticks.clone();
+    let panic_at = if mode == "panic" { 300 } else { u64::MAX };
     let task = move |tick: &Tick| {
         for d in devices.iter_mut() {
             if let Some(m) = d.as_master() {

@@ -9,14 +9,17 @@
  *   bad_after = N       the exchange after the N-th misbehaves (default: never)
  *   bad = "nan_position" | "inf_velocity" | "status" | "faulted"
  *   status = 4242       the status returned by `bad = "status"`
+ *   hang_stop = 1      `stop` never returns (a vendor call that hangs)
  * `bad = "faulted"` returns HAPTIX_STATUS_FAULTED with the message a Rust plugin would give
  * ("device probe is faulted: motor overheated") in its last error.
  *
  * Compiled by the tests with -std=c99 -Wall -Wextra -Werror -pedantic against haptix.h alone. */
+#define _POSIX_C_SOURCE 200809L
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "haptix.h"
 
@@ -24,7 +27,7 @@ enum bad_kind { BAD_NONE, BAD_NAN_POSITION, BAD_INF_VELOCITY, BAD_STATUS, BAD_FA
 
 typedef struct probe {
     haptix_device handle; /* first member */
-    int running;
+    int running, hang_stop;
     long exchanges, bad_after;
     enum bad_kind bad;
     uint32_t bad_status;
@@ -79,6 +82,11 @@ static haptix_status dev_start(haptix_device *d, double rate) {
 static haptix_status dev_stop(haptix_device *d) {
     probe *p = self_of(d);
     p->f[0] = p->f[1] = p->f[2] = 0.0;
+    if (p->hang_stop) {
+        struct timespec second = {1, 0};
+        say(p, "stop (hanging)");
+        for (;;) nanosleep(&second, NULL);
+    }
     if (!p->running) {
         say(p, "stop (not started)");
         return HAPTIX_STATUS_NOT_STARTED;
@@ -201,6 +209,7 @@ static haptix_status plugin_open(const char *device_id, const char *config, hapt
         else if (strcmp(value, "status") == 0) p->bad = BAD_STATUS;
         else if (strcmp(value, "faulted") == 0) p->bad = BAD_FAULTED;
     }
+    p->hang_stop = strstr(config, "hang_stop = 1") != NULL;
     k = strstr(config, "status =");
     p->bad_status = k != NULL ? (uint32_t)strtoul(k + strlen("status ="), NULL, 10) : 4242u;
     say(p, "open");
