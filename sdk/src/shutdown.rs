@@ -2,7 +2,7 @@
 //! and closed.
 //!
 //! Every device opened through [`Registry::open`](crate::plugin::Registry::open) or
-//! [`LoadedPlugin::open`](crate::plugin::LoadedPlugin::open) (or handed to [`register`]) is kept in a
+//! [`LoadedPlugin`](crate::plugin::LoadedPlugin)`::open` (or handed to [`register`]) is kept in a
 //! process-wide list. The first such open installs the *process guards*, once per process:
 //!
 //! - **Signals** SIGINT, SIGTERM, SIGHUP and SIGQUIT, through `signal-hook`: the handler only wakes a
@@ -114,6 +114,12 @@ fn opted_out_by_env() -> bool {
 /// the `atexit` handler and, under `panic = "abort"`, the panic hook. Idempotent. Returns whether
 /// they are installed: false when opted out (the environment variable or [`disable_guards`]).
 pub fn install_guards() -> Result<bool> {
+    // Every open asks: answer without the lock once decided.
+    match GUARDS.load(Ordering::Acquire) {
+        GUARDS_INSTALLED => return Ok(true),
+        GUARDS_DISABLED => return Ok(false),
+        _ => {}
+    }
     let _g = INSTALL.lock().unwrap_or_else(|e| e.into_inner());
     match GUARDS.load(Ordering::Acquire) {
         GUARDS_INSTALLED => return Ok(true),

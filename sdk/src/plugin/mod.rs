@@ -3,6 +3,11 @@
 //!
 //! A built-in plugin (linked into the program) and a plugin loaded from a file look the same to a host:
 //! both are a [`Plugin`] in the [`Registry`], and both open devices as `Box<dyn Device>`.
+//!
+//! Devices opened through [`Registry::open`] or [`LoadedPlugin`]`::open` are registered for process-end
+//! safety ([`crate::shutdown`]): a signal, `exit()` or the end of `main` zeroes, stops and closes them.
+//! A [`PluginDevice`] also checks what the plugin sends back and latches the device faulted, with
+//! zero force from then on, on a NaN or infinite state or a status outside the ABI.
 
 use std::path::Path;
 
