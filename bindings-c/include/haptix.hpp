@@ -212,6 +212,20 @@ class registry {
     std::unique_ptr<haptix_registry, deleter> raw_;
 };
 
+/// Ends every servo loop and zeroes, stops and closes every device still open (haptix_safe_shutdown),
+/// for a host that opted out of the process guards and handles signals itself; never call it from a
+/// signal handler. Returns the number of devices it closed.
+inline std::size_t safe_shutdown(double grace_s = 0.5) {
+    std::size_t closed = 0;
+    detail::check(haptix_safe_shutdown(grace_s, &closed), "haptix_safe_shutdown");
+    return closed;
+}
+
+/// Keeps the process guards out (haptix_disable_process_guards): before the first open.
+inline void disable_process_guards() {
+    detail::check(haptix_disable_process_guards(), "haptix_disable_process_guards");
+}
+
 /// The default servo configuration (1 kHz, SCHED_FIFO 80 where permitted).
 inline haptix_servo_config servo_config() {
     haptix_servo_config c{};
