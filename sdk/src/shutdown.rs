@@ -201,6 +201,10 @@ fn token() -> u64 {
 
 const FREE: u64 = 0;
 const CLOSED: u64 = u64::MAX;
+/// Marks a claim taken only to read the status.
+const STATUS_BIT: u64 = 1 << 62;
+/// Longest a call waits for another thread's status read.
+const STATUS_WAIT: Duration = Duration::from_millis(10);
 
 /// One registered device: the device itself, behind an atomic claim.
 struct Slot {
@@ -238,12 +242,37 @@ impl Claim<'_> {
 
 impl Slot {
     fn try_claim(&self) -> Option<Claim<'_>> {
-        let me = token();
-        self.claim
-            .compare_exchange(FREE, me, Ordering::Acquire, Ordering::Relaxed)
-            .ok()?;
-        self.last_user.store(me, Ordering::Relaxed);
-        Some(Claim(self))
+        self.claim_as(token())
+    }
+
+    /// Takes the claim with `value` (a thread's token, with `STATUS_BIT` for a status read).
+    fn claim_as(&self, value: u64) -> Option<Claim<'_>> {
+        let mut waited: Option<Instant> = None;
+        loop {
+            match self
+                .claim
+                .compare_exchange(FREE, value, Ordering::Acquire, Ordering::Relaxed)
+            {
+                Ok(_) => {
+                    if value & STATUS_BIT == 0 {
+                        self.last_user.store(value, Ordering::Relaxed);
+                    }
+                    return Some(Claim(self));
+                }
+                // A status read (`[any]`, one short plugin call) holds it: wait it out, for at
+                // most `STATUS_WAIT`, rather than fail a tick.
+                Err(held)
+                    if held != CLOSED && held & STATUS_BIT != 0 && value & STATUS_BIT == 0 =>
+                {
+                    let since = *waited.get_or_insert_with(Instant::now);
+                    if since.elapsed() > STATUS_WAIT {
+                        return None;
+                    }
+                    std::hint::spin_loop();
+                }
+                Err(_) => return None,
+            }
+        }
     }
 
     /// Zeroes, stops and closes the device, once, waiting up to `wait` for a call in progress.
@@ -486,20 +515,31 @@ impl Device for Guarded {
     }
 
     fn status(&self) -> DeviceStatus {
-        match self.with(|d| Ok(d.status())) {
-            Ok(s) => {
-                self.note(s);
-                s
-            }
-            // Another thread is in a call (a servo loop): the last status seen, without waiting.
-            Err(e) if e.kind() == ErrorKind::InvalidArgument => {
-                match self.slot.status.load(Ordering::Relaxed) {
-                    0 => DeviceStatus::Idle,
-                    1 => DeviceStatus::Running,
-                    _ => DeviceStatus::Faulted,
+        let cached = || match self.slot.status.load(Ordering::Relaxed) {
+            0 => DeviceStatus::Idle,
+            1 => DeviceStatus::Running,
+            _ => DeviceStatus::Faulted,
+        };
+        if self.slot.claim.load(Ordering::Acquire) == CLOSED {
+            return DeviceStatus::Faulted;
+        }
+        let me = token();
+        // Another thread drives it (a servo loop; `haptix_device_status` is `[any]`): the last
+        // status seen, without touching the device or its claim.
+        if self.slot.last_user.load(Ordering::Relaxed) != me {
+            return cached();
+        }
+        match self.slot.claim_as(me | STATUS_BIT) {
+            Some(mut c) => match c.device() {
+                Some(d) => {
+                    let s = d.status();
+                    self.note(s);
+                    s
                 }
-            }
-            Err(_) => DeviceStatus::Faulted,
+                None => DeviceStatus::Faulted,
+            },
+            None if self.slot.claim.load(Ordering::Acquire) == CLOSED => DeviceStatus::Faulted,
+            None => cached(),
         }
     }
 
@@ -778,5 +818,23 @@ mod tests {
         assert_eq!(seen, DeviceStatus::Running);
         let e = std::thread::scope(|s| s.spawn(|| slot.try_claim().is_none()).join().unwrap());
         assert!(e, "the claim excludes a second thread");
+    }
+
+    #[test]
+    fn a_status_read_on_another_thread_never_fails_a_tick() {
+        let mut d = register(sim_master(), "sim");
+        let g = &*d as *const dyn Device as *const Guarded;
+        // SAFETY: `register` returns a `Guarded` in the box.
+        let slot = unsafe { (*g).slot.clone() };
+        std::thread::scope(|s| {
+            // Another thread inside a (slow) status read when the tick comes.
+            let held = slot.claim_as((1 << 40) | STATUS_BIT).unwrap();
+            s.spawn(move || {
+                std::thread::sleep(Duration::from_micros(100));
+                drop(held);
+            });
+            let m = crate::device::master_of(d.as_mut()).unwrap();
+            assert!(m.exchange(None).is_ok(), "the tick waited for the read");
+        });
     }
 }
