@@ -53,7 +53,9 @@ impl Rig {
         cmd.env("HAPTIX_PLUGIN_PATH", &self.probe)
             .env("HAPTIX_DHD_LIB", &self.dhd)
             .env("HAPTIX_STANDIN_DHD_LOG_FILE", self.dhd_log())
-            .env_remove("HAPTIX_NO_PROCESS_GUARDS");
+            .env_remove("HAPTIX_NO_PROCESS_GUARDS")
+            // SIGQUIT may dump core: into the temporary folder, not the source tree.
+            .current_dir(self.dir.path());
     }
 
     /// `hold-force MODE` on the sim master, the probe and the omega.3, running (RUNNING printed).
