@@ -117,6 +117,16 @@ fn run(exe: &Path, args: &[&str], envs: &[(&str, &Path)]) -> String {
 }
 
 /// The number after `key` on the line that starts with it.
+/// The servo example's `overruns N` (on its `ticks` line).
+fn overruns(output: &str) -> u64 {
+    let mut words = output.split_whitespace();
+    words
+        .find(|w| *w == "overruns")
+        .and_then(|_| words.next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no `overruns <number>` in:\n{output}"))
+}
+
 fn value(output: &str, key: &str) -> f64 {
     output
         .lines()
@@ -212,7 +222,17 @@ fn wall_example_in_c_settles_at_the_wall_on_the_servo_thread() {
     let dir = tmp();
     for link in BOTH {
         let exe = build(&example("wall.c"), link, dir.path());
-        let out = run(&exe, &[], &[]);
+        // A real-time run on this shared VM can miss deadlines (the watchdog then zeroes force
+        // for a tick and the trajectory differs): up to three runs, the first without an overrun
+        // is judged; all three overrunning fails.
+        let mut out = String::new();
+        for _ in 0..3 {
+            out = run(&exe, &[], &[]);
+            if overruns(&out) == 0 {
+                break;
+            }
+        }
+        assert_eq!(overruns(&out), 0, "three runs missed deadlines:\n{out}");
         assert_at_the_wall(&out);
         assert!(out.contains("mode servo"), "{out}");
         assert_eq!(value(&out, "ticks"), 1000.0, "{out}");

@@ -79,7 +79,7 @@ fn plugin_path_folders_and_files_are_discovered_and_refusals_reported() {
 
     // The devices binary lists the sim plugin built in and again as the file.
     let out = Command::new(example_binary("devices"))
-        .arg("--json")
+        .args(["--json", "--open"])
         .env(PLUGIN_PATH_VAR, &path)
         .output()
         .unwrap();
@@ -110,6 +110,24 @@ fn plugin_path_folders_and_files_are_discovered_and_refusals_reported() {
     }
     let refused = v["refused"].as_array().unwrap();
     assert_eq!(refused.len(), 2, "{refused:?}");
+
+    // Without --open nothing is opened: the same devices, no limits.
+    let out = Command::new(example_binary("devices"))
+        .arg("--json")
+        .env(PLUGIN_PATH_VAR, &path)
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for p in v["plugins"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["name"] == "sim")
+    {
+        let devices = p["devices"].as_array().unwrap();
+        assert_eq!(devices.len(), 4);
+        assert!(devices.iter().all(|d| d["info"].is_null()), "{p}");
+    }
 
     // And the table form says the same in words.
     let out = Command::new(example_binary("devices"))

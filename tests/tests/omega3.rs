@@ -262,7 +262,7 @@ fn enumerate_lists_serial_numbers_and_the_devices_example_reads_limits() {
     // Through discovery and HAPTIX_DHD_LIB, in a child process (the variable is set for it alone).
     let other = Dhd::new();
     let out = std::process::Command::new(haptix_tests::example_binary("devices"))
-        .arg("--json")
+        .args(["--json", "--open"])
         .env("HAPTIX_PLUGIN_PATH", haptix_tests::artifact_dir())
         .env("HAPTIX_DHD_LIB", &other.path)
         .env("HAPTIX_STANDIN_DHD_DEVICES", "2")
@@ -286,6 +286,30 @@ fn enumerate_lists_serial_numbers_and_the_devices_example_reads_limits() {
     assert_eq!(devices[0]["id"], "11000");
     assert_eq!(devices[0]["info"]["serial"], "11000");
     assert_eq!(devices[0]["info"]["max_force_n"], 12.0);
+
+    // Without --open the listing opens nothing: no limits, the same devices.
+    let out = std::process::Command::new(haptix_tests::example_binary("devices"))
+        .arg("--json")
+        .env("HAPTIX_PLUGIN_PATH", haptix_tests::artifact_dir())
+        .env("HAPTIX_DHD_LIB", &other.path)
+        .env("HAPTIX_STANDIN_DHD_DEVICES", "2")
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let omega = v["plugins"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "omega3")
+        .unwrap();
+    let devices = omega["devices"].as_array().unwrap();
+    assert_eq!(devices.len(), 2, "{omega}");
+    assert!(
+        devices
+            .iter()
+            .all(|d| d["info"].is_null() && d["error"].is_null()),
+        "{omega}"
+    );
 }
 
 #[test]

@@ -1,10 +1,12 @@
-//! Lists every haptix plugin found (built-in or file), its version and its devices with roles and
-//! limits. Each device is opened with its default configuration to read its limits (forces stay off:
-//! no device is started).
+//! Lists every haptix plugin found (built-in or file), its version and its devices with their roles,
+//! without opening them: listing disturbs no device (no vendor scheduler, no calibration, nothing
+//! another program or this one has open). With `--open` each device is also opened with its default
+//! configuration to read its identity and limits (forces stay off: no device is started); for a
+//! hardware device that is what opening does (the Omni's `hdInitDevice`, its calibration check).
 //!
 //! ```sh
 //! cargo run --release -p haptix-examples --bin devices
-//! HAPTIX_PLUGIN_PATH=target/release cargo run --release -p haptix-examples --bin devices -- --json
+//! HAPTIX_PLUGIN_PATH=target/release cargo run --release -p haptix-examples --bin devices -- --json --open
 //! ```
 
 use clap::Parser;
@@ -19,6 +21,9 @@ struct Args {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+    /// Open each device (forces off) to read its identity and limits.
+    #[arg(long)]
+    open: bool,
 }
 
 #[derive(Serialize)]
@@ -45,8 +50,9 @@ struct DeviceListing {
     id: String,
     name: String,
     roles: Vec<&'static str>,
+    /// Identity and limits, read by opening the device (`--open` only).
     info: Option<InfoListing>,
-    /// Set when the device could not be opened to read its limits.
+    /// Set when `--open` could not open the device.
     error: Option<String>,
 }
 
@@ -109,7 +115,7 @@ fn no_device(p: &dyn haptix::plugin::Plugin) -> String {
     }
 }
 
-fn listing(registry: &Registry) -> Listing {
+fn listing(registry: &Registry, open: bool) -> Listing {
     let plugins = registry
         .plugins()
         .iter()
@@ -126,9 +132,10 @@ fn listing(registry: &Registry) -> Listing {
                 Ok(list) => (
                     list.into_iter()
                         .map(|d| {
-                            let (info, error) = match p.open(&d.id, "") {
-                                Ok(dev) => (Some(info_listing(dev.info())), None),
-                                Err(e) => (None, Some(e.to_string())),
+                            let (info, error) = match open.then(|| p.open(&d.id, "")) {
+                                Some(Ok(dev)) => (Some(info_listing(dev.info())), None),
+                                Some(Err(e)) => (None, Some(e.to_string())),
+                                None => (None, None),
                             };
                             DeviceListing {
                                 id: d.id,
@@ -236,7 +243,7 @@ fn main() {
     let mut registry = Registry::new();
     registry.register_builtin(haptix_sim::SimPlugin);
     registry.discover();
-    let l = listing(&registry);
+    let l = listing(&registry, args.open);
     let text = if args.json {
         match serde_json::to_string_pretty(&l) {
             Ok(s) => s + "\n",

@@ -57,6 +57,9 @@ impl Default for FirmwareConfig {
     }
 }
 
+/// How many accepted commands the simulated firmware keeps for the tests to read.
+const ACCEPTED_KEPT: usize = 64;
+
 /// The firmware's state.
 #[derive(Debug, Clone)]
 pub struct SimFirmware {
@@ -96,7 +99,7 @@ impl SimFirmware {
             state_seq: 0,
             armed: false,
             refuse_arm: false,
-            accepted: Vec::new(),
+            accepted: Vec::with_capacity(ACCEPTED_KEPT),
             enable_before_armed: 0,
         }
     }
@@ -111,7 +114,8 @@ impl SimFirmware {
         self.armed
     }
 
-    /// Every command accepted so far: sequence number, flags, watchdog field (ms).
+    /// The first commands accepted (at most 64, so that a long run neither grows nor allocates):
+    /// sequence number, flags, watchdog field (ms).
     pub fn accepted(&self) -> &[(u16, u8, u16)] {
         &self.accepted
     }
@@ -166,7 +170,9 @@ impl SimFirmware {
         }
         self.last_seq = Some(cmd.seq);
         self.last_command_time = self.time;
-        self.accepted.push((cmd.seq, cmd.flags, cmd.watchdog_ms));
+        if self.accepted.len() < ACCEPTED_KEPT {
+            self.accepted.push((cmd.seq, cmd.flags, cmd.watchdog_ms));
+        }
         self.faults &= !(FAULT_BAD_CRC
             | FAULT_BAD_SEQUENCE
             | FAULT_WATCHDOG

@@ -1,7 +1,8 @@
 //! The needle-insertion environment (docs/passivity.md; Prattichizzo et al., IEEE ToH 2012; Pacchierotti
 //! et al. 2013), one degree of freedom along z, positive = deeper.
 //!
-//! The published text leaves the topology open; this is the documented interpretation of 8.3:
+//! The published text leaves the topology open; this is the interpretation documented in
+//! docs/passivity.md:
 //!
 //! | condition | what happens | force resisting the needle | leaves when |
 //! |---|---|---|---|
@@ -22,7 +23,7 @@ use crate::error::Result;
 use crate::render::filter::{Differentiator, LowPass};
 use crate::units::Vec3;
 
-/// The constants of 8.3.
+/// The constants of the needle environment (docs/passivity.md).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NeedleParams {
     /// Tissue stiffness K_t (N/m). 2.
@@ -42,7 +43,7 @@ pub struct NeedleParams {
     /// Cut-off (Hz) of the low-pass on the needle's acceleration in the inertial term `M_t a`. 10.
     /// The raw acceleration of a needle driven by a sampled controller spikes at every sample (m/s^2
     /// for a fraction of a millisecond); with M_t = 1 kg that alone would exceed F_p and puncture at
-    /// first touch, which the quasi-static puncture depths of 8.3 rule out.
+    /// first touch, which the quasi-static puncture depths of docs/passivity.md rule out.
     pub accel_cutoff_hz: f64,
 }
 

@@ -46,7 +46,7 @@ impl VendorLibrary<'_> {
             // like any device driver.
             match unsafe { Library::new(&p) } {
                 Ok(lib) => return Ok((lib, p)),
-                Err(e) => tried.push(format!("{}: {e}", p.display())),
+                Err(e) => tried.push(format!("{}: {}", p.display(), super::loader::chain(&e))),
             }
         }
         let usual = self
@@ -100,6 +100,8 @@ mod tests {
             .load(Some(Path::new("/nonexistent/libfake.so")))
             .unwrap_err();
         assert!(e.to_string().contains("/nonexistent/libfake.so:"), "{e}");
+        // dlerror's reason is kept, not only libloading's "dlopen failed".
+        assert!(e.to_string().contains("No such file or directory"), "{e}");
         assert!(
             e.to_string().contains("the device config's `library`"),
             "{e}"
@@ -115,5 +117,10 @@ mod tests {
         let e = FAKE.load(Some(&f)).unwrap_err();
         std::fs::remove_dir_all(&dir).ok();
         assert!(e.to_string().contains(&format!("{}:", f.display())), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("invalid ELF header") || msg.contains("file too short"),
+            "{e}"
+        );
     }
 }

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use crate::render::passivity::tank::{EnergyTank, TankProbe};
 use crate::render::passivity::{Budget, Layer, WorkModel, gamma, guard, plan, tdpa};
-use crate::render::{Outbox, post};
+use crate::render::{MasterContext, Outbox, post};
 use crate::units::Vec3;
 
 /// One side's energy books and passivity layer: the tank and its probe, the exact work accounting,
@@ -131,14 +131,33 @@ impl SideEnergy {
         }
     }
 
-    /// The force to command for the approved output `out`, given what the safety layer would apply
-    /// (`applied`) and the force it let through last (`last`). See [`guard`].
-    pub(crate) fn agree(&self, out: Vec3, applied: Vec3, last: Vec3, d: &Decision) -> Vec3 {
+    /// The force to command for `out` (the layer's `tau_pl` plus any force of the side's own, such as
+    /// the tank-level controller), given the safety layer the master's force goes through: what it
+    /// would apply and what it let through last (see [`guard`]). The allowance is the budget, or the
+    /// work of what the layer itself approved when that is larger (TDPA's capped damping), never
+    /// more for the extra force.
+    pub(crate) fn command(&self, ctx: &MasterContext<'_>, out: Vec3, d: &Decision) -> Vec3 {
         if !self.enforced {
             return out;
         }
-        let allowed = d.budget.energy.max(self.model.work(out, d.budget.velocity));
-        guard(out, applied, last, allowed, &d.budget, &self.model)
+        let last = ctx.safety.map_or(ctx.master.force, |s| s.last());
+        let allowed = d
+            .budget
+            .energy
+            .max(self.model.work(d.tau_pl, d.budget.velocity));
+        guard(
+            out,
+            ctx.applied_force(out),
+            last,
+            allowed,
+            &d.budget,
+            &self.model,
+        )
+    }
+
+    /// Predicted velocity at the start of the sample the decided force acts in (m/s).
+    pub(crate) fn velocity_ahead(d: &Decision) -> Vec3 {
+        d.budget.velocity
     }
 
     /// Publishes the tank for other threads. `[servo]`

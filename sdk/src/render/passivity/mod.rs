@@ -67,9 +67,9 @@ impl Feedback {
 /// Which passivity layer runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Layer {
-    /// Energy tanks with the scaling law of 8.1.
+    /// Energy tanks with the scaling law [`gamma`].
     TwoLayer,
-    /// Energy tanks as TDPA observers with the damping controller of 8.2.
+    /// Energy tanks as TDPA observers with the damping controller of [`tdpa`].
     Tdpa(TdpaConfig),
     /// None: the transparency layer's force goes straight through (for showing what the layer
     /// prevents; never for a real device).
@@ -228,7 +228,7 @@ impl WorkModel {
     }
 }
 
-/// What the passivity layer may spend on the force it decides now (8.1 step 6 over the command
+/// What the passivity layer may spend on the force it decides now (docs/passivity.md, step 3, over the command
 /// latency). See [`plan`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Budget {
@@ -259,7 +259,7 @@ pub fn plan(
     }
 }
 
-/// The scaling factor of the two-layer passivity layer (8.1 step 6): 0 when the budget is spent,
+/// The scaling factor of the two-layer passivity layer (docs/passivity.md, step 3): 0 when the budget is spent,
 /// `min(1, E / W)` when the force would take `W > 0` J over its sample, 1 when it would put energy
 /// in. Because `W(s F) <= s W(F)` for `s` in [0, 1] when `W(F) > 0` (the quadratic term is never
 /// negative), the scaled force never takes more than the budget.
@@ -276,13 +276,15 @@ pub fn gamma(tau: crate::Vec3, budget: &Budget, model: &WorkModel) -> f64 {
     }
 }
 
-/// Makes the force the device will really apply agree with the books. `out` is the force the
-/// passivity layer approved, `applied` what the safety layer would make of it (its rate limit may
-/// hold a force the layer has already cut), `last` the force the safety layer let through last.
-/// While the applied force would take more than `allowed` (J), the command becomes `s last` with
-/// `W(s last) <= allowed`: a step toward zero along the last force, which the rate limit always
-/// lets through. (The applied force lies between `last` and `out` clamped, and `W` is convex with
-/// `W(0) = 0`, so it can exceed `allowed >= W(out)` only when `W(last)` does.)
+/// Makes the force the device will really apply agree with the books. `out` is the force to
+/// command, `applied` what the safety layer would make of it (its rate limit may hold a force the
+/// layer has already cut), `last` the force the safety layer let through last, `allowed` the work
+/// the applied force may take (J). When the applied force would take more, the command becomes
+/// `s last` with `W(s last) <= allowed` (a step toward zero along the last force, which the rate limit
+/// always lets through) if the last force is what takes too much, else `s out` with
+/// `W(s out) <= allowed`. (The applied force lies between `last` and `out` clamped, and `W` is convex
+/// with `W(0) = 0`, so whatever the safety layer makes of either replacement takes at most
+/// `allowed`.)
 #[inline]
 pub fn guard(
     out: crate::Vec3,
@@ -298,7 +300,12 @@ pub fn guard(
     }
     let w_last = model.work(last, budget.velocity);
     if w_last > allowed {
-        (allowed / w_last) * last
+        return (allowed / w_last) * last;
+    }
+    // Here W(out) > allowed >= 0 (else the applied force could not take more than allowed).
+    let w_out = model.work(out, budget.velocity);
+    if w_out > allowed {
+        (allowed / w_out) * out
     } else {
         out
     }
@@ -381,6 +388,18 @@ mod tests {
             guard(-Vec3::Z, Vec3::Z * 0.1, last, 1e-4, &budget, &m),
             -Vec3::Z
         );
+        // A command that itself takes too much (the rate limit passes it unchanged, the last force
+        // is affordable) is scaled to the allowance: W(4 N) = 4 (0.1e-3 + 4e-6 / 0.4) = 0.44 mJ.
+        let out = guard(
+            Vec3::Z * 4.0,
+            Vec3::Z * 4.0,
+            Vec3::Z * 0.2,
+            1e-4,
+            &budget,
+            &m,
+        );
+        assert!((out.z - 4.0 * 1e-4 / 0.44e-3).abs() < 1e-9, "{out}");
+        assert!(m.work(out, budget.velocity) <= 1e-4 * (1.0 + 1e-12));
     }
 
     #[test]

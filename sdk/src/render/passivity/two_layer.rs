@@ -124,15 +124,15 @@ impl MasterHalf for PassivityMaster {
         } else {
             let d = self.side.limit(tau_tl, committed, v, h);
             (split.tau_pl, scale) = (d.tau_pl, d.figure);
+            // The tank-level controller damps the motion of the sample it acts in.
             if self.side.enforced() && h < self.cfg.tank_desired {
-                split.tau_tlc = -self.cfg.alpha * (self.cfg.tank_desired - h) * v;
+                let v_ahead = SideEnergy::velocity_ahead(&d);
+                split.tau_tlc = -self.cfg.alpha * (self.cfg.tank_desired - h) * v_ahead;
             }
             split.tau_c = tau_tl - split.tau_pl;
             // The safety layer's rate limit may hold a force the layer has cut: command what the
             // tank can pay for as really applied.
-            let out = split.tau_pl + split.tau_tlc;
-            let last = ctx.safety.map_or(committed, |s| s.last());
-            ctx.force = self.side.agree(out, ctx.applied_force(out), last, &d);
+            ctx.force = self.side.command(ctx, split.tau_pl + split.tau_tlc, &d);
         }
         let mut clipped = 0.0;
         if self.cfg.feedback != Feedback::K {
@@ -319,5 +319,58 @@ mod tests {
         let (f, aux) = tick(&mut m, Vec3::Z * 10.0, Vec3::Z * 0.5);
         assert!((aux[1] - 0.81 / 5.25).abs() < 1e-12, "gamma {}", aux[1]);
         assert!((f.z - 10.0 * 0.81 / 5.25).abs() < 1e-9, "{f}");
+    }
+
+    /// The safety layer's rate limit would hold 4.5 N of a 5 N force the layer has just cut to
+    /// -1 N; the tank cannot pay for that, so the master commands a step toward zero along the 5 N
+    /// it can pay for. By hand: tank 1 mJ, 0.9 mJ after its packet; committed 5 N along 0.1 m/s
+    /// takes W_c = 5 (0.1e-3 + 5e-6 / 0.4) = 0.5625 mJ; budget 0.9 (0.9 - 0.5625) = 0.30375 mJ at
+    /// v = 0.1 + 5e-3 / 0.2 = 0.125 m/s, where 5 N would take 5 (0.125e-3 + 5e-6 / 0.4) = 0.6875 mJ:
+    /// 5 N * 0.30375 / 0.6875 = 2.209 N. Without the agreement the device would apply 4.5 N
+    /// (0.613 mJ).
+    #[test]
+    fn a_force_the_rate_limit_would_hold_is_replaced_by_one_the_tank_can_pay() {
+        use crate::servo::safety::{ForceLimits, ForceSafety};
+        let mut safety = ForceSafety::new(ForceLimits {
+            max_force: 12.0,
+            max_force_rate: 500.0,
+            max_velocity: f64::INFINITY,
+        });
+        for _ in 0..10 {
+            safety.filter(Vec3::Z * 5.0, Vec3::ZERO, 1e-3, 0);
+        }
+        assert_eq!(safety.last(), Vec3::Z * 5.0);
+        let mut m = PassivityMaster::new(config(Layer::TwoLayer)).unwrap();
+        let state = MasterState {
+            velocity: Vec3::Z * 0.1,
+            force: Vec3::Z * 5.0,
+            ..Default::default()
+        };
+        let inbox = [Message::SlaveState {
+            t: 0.0,
+            position: Vec3::ZERO,
+            velocity: Vec3::ZERO,
+            force: -Vec3::Z,
+        }];
+        let mut outbox = Outbox::new();
+        let mut ctx = MasterContext {
+            t: 0.0,
+            dt: 1e-3,
+            master: &state,
+            cutaneous: None,
+            inbox: &inbox,
+            outbox: &mut outbox,
+            force: Vec3::ZERO,
+            fingertip_force: Vec3::ZERO,
+            aux: [0.0; 4],
+            safety: Some(&safety),
+        };
+        m.tick(&mut ctx);
+        let expected = 5.0 * 0.30375 / 0.6875;
+        assert!((ctx.force.z - expected).abs() < 1e-9, "{}", ctx.force);
+        // The safety layer passes it as commanded (a step toward zero along the last force).
+        assert_eq!(ctx.applied_force(ctx.force), ctx.force);
+        // The split still reports the layer's decision: nothing of the -1 N was cut.
+        assert_eq!(m.split_probe().read().tau_pl, -Vec3::Z);
     }
 }

@@ -12,8 +12,9 @@
 //! - **a per-parameter variance bound** (the default, `max_variance`): when a diagonal entry of `P`
 //!   exceeds the bound, its row and column are scaled by `sqrt(bound / P_ii)` (a congruence
 //!   `D P D`, so `P` stays symmetric positive definite): no parameter is ever held more uncertain
-//!   than the bound, by default the prior's `p0`. In excited directions `P` is orders of magnitude
-//!   below it and the estimator is exactly EWRLS;
+//!   than the bound, by default the prior's `p0` (it may not be set below `p0`). While every
+//!   variance is below it (in excited operation by orders of magnitude) the estimator is exactly
+//!   EWRLS; when it acts it also scales that parameter's covariances with the others;
 //! - **directional forgetting** (Kulhavy and Karny, 1984; [`Forgetting::Directional`]): only the
 //!   information along the new regressor is forgotten, by the factor lambda, before the sample is
 //!   added,
@@ -102,10 +103,11 @@ impl EwrlsConfig {
             )));
         }
         if let Some(b) = self.max_variance
-            && !(b.is_finite() && b > 0.0)
+            && !(b.is_finite() && b >= self.p0)
         {
             return Err(Error::invalid(format!(
-                "EWRLS variance bound must be finite and > 0, got {b}"
+                "EWRLS variance bound must be finite and >= p0 ({}), got {b} (raise it with p0)",
+                self.p0
             )));
         }
         Ok(())
@@ -453,6 +455,15 @@ mod tests {
             }
             .validate()
             .is_err()
+        );
+        assert!(
+            EwrlsConfig {
+                p0: 10.0,
+                ..Default::default()
+            }
+            .validate()
+            .is_err(),
+            "a bound below the prior would clamp it at the first update"
         );
     }
 }

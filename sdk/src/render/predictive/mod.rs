@@ -123,6 +123,10 @@ impl<M: ContactModel<N>, const N: usize> SlaveHalf for PredictiveSlave<M, N> {
     }
 }
 
+/// A contact that arrives with the master deeper than this past its point (m) is faded in over
+/// `ramp_time`.
+const FADE_IN_DEPTH: f64 = 0.5e-3;
+
 /// Settings of a [`PredictiveMaster`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PredictiveMasterConfig {
@@ -135,8 +139,8 @@ pub struct PredictiveMasterConfig {
     /// Whether to render the spring adaptor until the estimate has settled. Default true.
     pub safe_start: bool,
     /// Time over which each transition is ramped (s): the cross-fade from the safe start to the
-    /// model, and the fade-in of a contact that arrives while the master is already past it.
-    /// Default 0.1 s; 0 switches at once.
+    /// model, and the fade-in of a contact that arrives while the master is already more than
+    /// 0.5 mm past it. Default 0.1 s; 0 switches at once.
     pub ramp_time: f64,
     /// The energy bound on the rendered force; `None` renders without one (only for showing what
     /// it prevents). Default on.
@@ -321,7 +325,16 @@ impl MasterHalf for PredictiveMaster {
                 if !arrived {
                     self.contact_since = None;
                 } else if self.contact.is_none() {
-                    self.contact_since = Some(ctx.t);
+                    // Faded in only when the master is already past the contact point: a contact
+                    // met at the surface starts from zero force by itself.
+                    let depth = -(self
+                        .config
+                        .adaptor
+                        .map
+                        .position_to_slave(ctx.master.position)
+                        - contact)
+                        .dot(self.normal);
+                    self.contact_since = (depth > FADE_IN_DEPTH).then_some(ctx.t);
                 }
                 self.contact = arrived.then_some(contact);
             }
@@ -367,8 +380,7 @@ impl MasterHalf for PredictiveMaster {
             let (x, vm) = (ctx.master.position, ctx.master.velocity);
             let h = books.account(x, vm, committed, ctx.t, ctx.dt, ctx.outbox);
             let d = books.limit(desired, committed, vm, h);
-            let last = ctx.safety.map_or(committed, |s| s.last());
-            ctx.force = books.agree(d.tau_pl, ctx.applied_force(d.tau_pl), last, &d);
+            ctx.force = books.command(ctx, d.tau_pl, &d);
             books.publish();
             tank = h;
         }
@@ -591,5 +603,24 @@ mod tests {
         assert!((f1.z - f0.z).abs() < 0.1, "no jump: {f0} -> {f1}");
         assert!((f2.z - (0.5 * f0.z + 0.5 * model)).abs() < 0.05, "{f2}");
         assert!((f3.z - model).abs() < 1e-9, "{f3}");
+    }
+
+    /// A contact met at the surface is not faded in (its force starts from zero by itself).
+    #[test]
+    fn a_contact_met_at_the_surface_is_not_faded_in() {
+        let cfg = PredictiveMasterConfig {
+            energy_bound: None,
+            ..Default::default()
+        };
+        let mut m = PredictiveMaster::new(cfg, 5e-3).unwrap();
+        let k = 0.1 * 1000f64.powf(1.5);
+        for i in 0..40 {
+            let t = 0.8 + i as f64 * 5e-3;
+            tick_at(&mut m, t, -0.002, 0.0, &[model_message(1000.0, false, k)]);
+        }
+        // The contact point is at -2 mm, where the master is: then it presses to 4 mm at once.
+        tick_at(&mut m, 1.0, -0.002, 0.0, &[model_message(1000.0, true, k)]);
+        let (f, _) = tick_at(&mut m, 1.005, -0.006, 0.0, &[]);
+        assert!((f.z - 0.1 * 4f64.powf(1.5)).abs() < 1e-9, "{f}");
     }
 }

@@ -484,17 +484,6 @@ impl<M: ContactModel<N>, const N: usize> Estimator<M, N> {
 mod tests {
     use super::*;
 
-    /// Plain EWRLS (the variance bound never acts on these excited data either).
-    fn exponential() -> EstimatorConfig {
-        EstimatorConfig {
-            ewrls: EwrlsConfig {
-                max_variance: None,
-                ..Default::default()
-            },
-            ..Default::default()
-        }
-    }
-
     fn hc_excited(k: f64, n: f64, b: f64, t: f64) -> (f64, f64, f64) {
         // Indentation 2..8 mm with two incommensurate sines: rich in x and v.
         let x = 5.0 + 2.0 * (1.3 * t).sin() + 1.0 * (3.7 * t).cos();
@@ -505,7 +494,7 @@ mod tests {
     #[test]
     fn kelvin_voigt_recovered_from_noise_free_excited_data() {
         // Truth 0.3 N/mm, 0.02 N s/mm; far from theta0 (0.05, 0.01).
-        let mut est = KelvinVoigtEstimator::new(exponential(), 5e-3).unwrap();
+        let mut est = KelvinVoigtEstimator::new(EstimatorConfig::default(), 5e-3).unwrap();
         for i in 0..4000 {
             let t = i as f64 * 5e-3;
             let x = 4.0 + 2.0 * (1.1 * t).sin() + (2.9 * t).cos();
@@ -523,7 +512,7 @@ mod tests {
 
     #[test]
     fn hunt_crossley_with_zero_damping_recovered_exactly() {
-        let mut est = HuntCrossleyEstimator::new(exponential(), 5e-3).unwrap();
+        let mut est = HuntCrossleyEstimator::new(EstimatorConfig::default(), 5e-3).unwrap();
         for i in 0..4000 {
             let (x, v, f) = hc_excited(0.1, 1.5, 0.0, i as f64 * 5e-3);
             assert!(est.update_mm(x, v, f));
