@@ -396,6 +396,224 @@ pub fn cutaneous_of(device: &mut dyn Device) -> Result<&mut dyn Cutaneous> {
         .ok_or_else(|| Error::Unsupported(format!("device {id} has no cutaneous role")))
 }
 
+// --- conversions between the Rust types and the C ABI's plain data (crate::abi) --------------------
+
+mod abi_conversions {
+    use super::{
+        CutaneousCommand, CutaneousState, Limits, MasterCommand, MasterState, SlaveCommand,
+        SlaveState,
+    };
+    use crate::abi::*;
+    use crate::units::{Aabb, Vec3};
+    impl From<Vec3> for haptix_vec3 {
+        fn from(v: Vec3) -> Self {
+            haptix_vec3 {
+                x: v.x,
+                y: v.y,
+                z: v.z,
+            }
+        }
+    }
+
+    impl From<haptix_vec3> for Vec3 {
+        fn from(v: haptix_vec3) -> Self {
+            Vec3::new(v.x, v.y, v.z)
+        }
+    }
+
+    impl From<Limits> for haptix_limits {
+        fn from(l: Limits) -> Self {
+            haptix_limits {
+                max_force: l.max_force,
+                max_velocity: l.max_velocity,
+                max_fingertip_force: l.max_fingertip_force,
+                workspace_min: l.workspace.min.into(),
+                workspace_max: l.workspace.max.into(),
+            }
+        }
+    }
+
+    impl From<haptix_limits> for Limits {
+        fn from(l: haptix_limits) -> Self {
+            Limits {
+                max_force: l.max_force,
+                max_velocity: l.max_velocity,
+                max_fingertip_force: l.max_fingertip_force,
+                workspace: Aabb {
+                    min: l.workspace_min.into(),
+                    max: l.workspace_max.into(),
+                },
+            }
+        }
+    }
+
+    impl From<MasterCommand> for haptix_master_command {
+        fn from(c: MasterCommand) -> Self {
+            haptix_master_command {
+                force: c.force.into(),
+            }
+        }
+    }
+
+    impl From<haptix_master_command> for MasterCommand {
+        fn from(c: haptix_master_command) -> Self {
+            MasterCommand {
+                force: c.force.into(),
+            }
+        }
+    }
+
+    impl From<MasterState> for haptix_master_state {
+        fn from(s: MasterState) -> Self {
+            haptix_master_state {
+                t: s.t,
+                position: s.position.into(),
+                velocity: s.velocity.into(),
+                force: s.force.into(),
+                buttons: s.buttons,
+            }
+        }
+    }
+
+    impl From<haptix_master_state> for MasterState {
+        fn from(s: haptix_master_state) -> Self {
+            MasterState {
+                t: s.t,
+                position: s.position.into(),
+                velocity: s.velocity.into(),
+                force: s.force.into(),
+                buttons: s.buttons,
+            }
+        }
+    }
+
+    impl From<SlaveCommand> for haptix_slave_command {
+        fn from(c: SlaveCommand) -> Self {
+            let mut out = haptix_slave_command::default();
+            match c {
+                SlaveCommand::Hold => out.mode = HAPTIX_SLAVE_HOLD,
+                SlaveCommand::Position { position, velocity } => {
+                    out.mode = HAPTIX_SLAVE_POSITION;
+                    out.position = position.into();
+                    out.velocity = velocity.into();
+                }
+                SlaveCommand::Force(f) => {
+                    out.mode = HAPTIX_SLAVE_FORCE;
+                    out.force = f.into();
+                }
+            }
+            out
+        }
+    }
+
+    impl TryFrom<haptix_slave_command> for SlaveCommand {
+        type Error = crate::Error;
+
+        /// Reads the mode as a number, never as a Rust enum: an unknown mode is an error.
+        fn try_from(c: haptix_slave_command) -> crate::Result<Self> {
+            match c.mode {
+                HAPTIX_SLAVE_HOLD => Ok(SlaveCommand::Hold),
+                HAPTIX_SLAVE_POSITION => Ok(SlaveCommand::Position {
+                    position: c.position.into(),
+                    velocity: c.velocity.into(),
+                }),
+                HAPTIX_SLAVE_FORCE => Ok(SlaveCommand::Force(c.force.into())),
+                m => Err(crate::Error::invalid(format!(
+                    "unknown slave command mode {m}"
+                ))),
+            }
+        }
+    }
+
+    impl From<SlaveState> for haptix_slave_state {
+        fn from(s: SlaveState) -> Self {
+            haptix_slave_state {
+                t: s.t,
+                position: s.position.into(),
+                velocity: s.velocity.into(),
+                contact_force: s.contact_force.into(),
+            }
+        }
+    }
+
+    impl From<haptix_slave_state> for SlaveState {
+        fn from(s: haptix_slave_state) -> Self {
+            SlaveState {
+                t: s.t,
+                position: s.position.into(),
+                velocity: s.velocity.into(),
+                contact_force: s.contact_force.into(),
+            }
+        }
+    }
+
+    impl From<CutaneousCommand> for haptix_cutaneous_command {
+        fn from(c: CutaneousCommand) -> Self {
+            haptix_cutaneous_command {
+                force: c.force.into(),
+            }
+        }
+    }
+
+    impl From<haptix_cutaneous_command> for CutaneousCommand {
+        fn from(c: haptix_cutaneous_command) -> Self {
+            CutaneousCommand {
+                force: c.force.into(),
+            }
+        }
+    }
+
+    impl From<CutaneousState> for haptix_cutaneous_state {
+        fn from(s: CutaneousState) -> Self {
+            haptix_cutaneous_state {
+                t: s.t,
+                force: s.force.into(),
+                target: s.target.into(),
+            }
+        }
+    }
+
+    impl From<haptix_cutaneous_state> for CutaneousState {
+        fn from(s: haptix_cutaneous_state) -> Self {
+            CutaneousState {
+                t: s.t,
+                force: s.force.into(),
+                target: s.target.into(),
+            }
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn slave_command_round_trip_and_unknown_mode() {
+            for c in [
+                SlaveCommand::Hold,
+                SlaveCommand::Position {
+                    position: Vec3::X,
+                    velocity: Vec3::Y,
+                },
+                SlaveCommand::Force(Vec3::Z),
+            ] {
+                assert_eq!(
+                    SlaveCommand::try_from(haptix_slave_command::from(c)).unwrap(),
+                    c
+                );
+            }
+            let bad = haptix_slave_command {
+                mode: 42,
+                ..Default::default()
+            };
+            assert_eq!(
+                SlaveCommand::try_from(bad).unwrap_err().kind(),
+                crate::ErrorKind::InvalidArgument
+            );
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
