@@ -1,0 +1,130 @@
+//! The ABI's layout, checked in: the size of every struct of `haptix::abi` and the offset of every
+//! field are written in `tests/abi/layout.txt`. This test holds the Rust types to that table, then
+//! compiles a C file of `_Static_assert`s made from the same table against `bindings-c/include/haptix.h`,
+//! so the header a C plugin or host is built with has the same layout as the Rust side. A change of
+//! layout is a new major version (or, for a table that ends with `struct_size` room, a field added at
+//! the end): bless it with `HAPTIX_BLESS=1 cargo test -p haptix-tests --test abi_layout` and say so in
+//! the commit.
+
+use std::fmt::Write as _;
+use std::mem::{offset_of, size_of};
+use std::path::PathBuf;
+
+use haptix::abi::*;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `(struct, field or "-" for the whole struct, offset or size)` of every ABI struct.
+macro_rules! layout {
+    ($($s:ident { $($f:ident),* $(,)? })*) => {{
+        let mut rows: Vec<(&'static str, &'static str, usize)> = Vec::new();
+        $(
+            rows.push((stringify!($s), "-", size_of::<$s>()));
+            $( rows.push((stringify!($s), stringify!($f), offset_of!($s, $f))); )*
+        )*
+        rows
+    }};
+}
+
+fn rows() -> Vec<(&'static str, &'static str, usize)> {
+    layout! {
+        haptix_vec3 { x, y, z }
+        haptix_abi_version { major, minor }
+        haptix_limits { max_force, max_velocity, max_fingertip_force, workspace_min, workspace_max }
+        haptix_device_desc { id, name, roles }
+        haptix_device_info {
+            struct_size, roles, capabilities, dof, id, name, vendor, model, serial, limits,
+        }
+        haptix_master_command { force }
+        haptix_master_state { t, position, velocity, force, buttons }
+        haptix_slave_command { mode, position, velocity, force }
+        haptix_slave_state { t, position, velocity, contact_force }
+        haptix_cutaneous_command { force }
+        haptix_cutaneous_state { t, force, target }
+        haptix_device { vtable, data }
+        haptix_master_vtable { struct_size, exchange }
+        haptix_slave_vtable { struct_size, exchange }
+        haptix_cutaneous_vtable { struct_size, exchange }
+        haptix_device_vtable {
+            struct_size, info, start, stop, status, close, last_error, get_extension, master,
+            slave, cutaneous,
+        }
+        haptix_plugin_entry {
+            abi, struct_size, name, version, init, deinit, enumerate, open, get_extension,
+            last_error,
+        }
+    }
+}
+
+fn table() -> String {
+    let mut t = String::from(
+        "# The layout of every ABI struct on x86_64 Linux (LP64): `struct - size` and\n\
+         # `struct field offset`, in bytes. Checked by tests/tests/abi_layout.rs against the Rust\n\
+         # types and, through _Static_assert, against bindings-c/include/haptix.h.\n",
+    );
+    for (s, f, n) in rows() {
+        let _ = writeln!(t, "{s} {f} {n}");
+    }
+    t
+}
+
+#[test]
+fn the_rust_types_have_the_checked_in_layout() {
+    let path = root().join("tests/abi/layout.txt");
+    let want = table();
+    if std::env::var_os("HAPTIX_BLESS").is_some() {
+        std::fs::write(&path, &want).unwrap();
+    }
+    let have = std::fs::read_to_string(&path).expect("tests/abi/layout.txt");
+    assert_eq!(
+        have, want,
+        "the ABI layout changed (a new major, or a field added at the end of a growable table): \
+         bless with HAPTIX_BLESS=1 and say so in the commit"
+    );
+}
+
+#[test]
+fn the_header_has_the_checked_in_layout() {
+    let table = std::fs::read_to_string(root().join("tests/abi/layout.txt")).unwrap();
+    let mut c = String::from("#include <stddef.h>\n#include \"haptix.h\"\n");
+    let mut checks = 0;
+    for line in table
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.is_empty())
+    {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        let [s, f, n] = w[..] else {
+            panic!("bad layout line `{line}`")
+        };
+        if f == "-" {
+            let _ = writeln!(c, "_Static_assert(sizeof({s}) == {n}, \"sizeof({s})\");");
+        } else {
+            let _ = writeln!(
+                c,
+                "_Static_assert(offsetof({s}, {f}) == {n}, \"offsetof({s}, {f})\");"
+            );
+        }
+        checks += 1;
+    }
+    assert!(checks > 80, "{checks} layout checks");
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("layout.c");
+    std::fs::write(&src, c).unwrap();
+    for std in ["-std=c99", "-std=c11"] {
+        let out = std::process::Command::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
+            .args([std, "-Wall", "-Werror", "-c", "-o"])
+            .arg(dir.path().join("layout.o"))
+            .arg("-I")
+            .arg(root().join("bindings-c/include"))
+            .arg(&src)
+            .output()
+            .expect("run the C compiler");
+        assert!(
+            out.status.success(),
+            "the header's layout differs from tests/abi/layout.txt ({std}):\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
