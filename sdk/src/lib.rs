@@ -35,6 +35,7 @@ pub mod device;
 pub mod env;
 pub mod error;
 pub mod frame;
+pub mod lifecycle;
 pub mod metrics;
 pub mod plugin;
 pub mod record;

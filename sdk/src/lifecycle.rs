@@ -1,0 +1,311 @@
+//! [`Lifecycle`]: the device life cycle every plugin shares (docs/architecture.md, "Device model").
+//!
+//! Open is `Idle` (forces off); [`Lifecycle::start`] checks the servo rate and
+//! [`Lifecycle::started`] makes the device `Running`; [`Lifecycle::fault`] latches it `Faulted`,
+//! which a later [`Lifecycle::stop`] keeps and only the next start clears. Every exchange begins
+//! with [`Lifecycle::check_exchange`]: a NaN or infinite command is refused first (the device then
+//! applies its safe command), then a device that is not running is refused (its output is off).
+//!
+//! Nothing here allocates except the errors it returns.
+
+use std::ops::RangeInclusive;
+
+use crate::device::{CutaneousCommand, DeviceStatus, MasterCommand, SlaveCommand};
+use crate::error::{Error, Result};
+
+/// A role's command: what [`Lifecycle::check_exchange`] validates.
+pub trait Command: Copy {
+    /// Rejects NaN and infinite values ([`Error::NotFinite`]).
+    fn validate(&self) -> Result<()>;
+}
+
+impl Command for MasterCommand {
+    fn validate(&self) -> Result<()> {
+        MasterCommand::validate(self)
+    }
+}
+
+impl Command for SlaveCommand {
+    fn validate(&self) -> Result<()> {
+        SlaveCommand::validate(self)
+    }
+}
+
+impl Command for CutaneousCommand {
+    fn validate(&self) -> Result<()> {
+        CutaneousCommand::validate(self)
+    }
+}
+
+/// Every servo rate that is finite and > 0 Hz.
+pub const ANY_RATE: RangeInclusive<f64> = 0.0..=f64::INFINITY;
+
+#[derive(Debug, Clone, PartialEq)]
+enum State {
+    Idle,
+    Running,
+    /// With the reason every later exchange reports.
+    Faulted(String),
+}
+
+/// Where a device is in its life cycle, and why it faulted. See the [module docs](self).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lifecycle {
+    name: &'static str,
+    state: State,
+    period: f64,
+}
+
+impl Lifecycle {
+    /// An open device (`Idle`) of the plugin `name`, the prefix of the messages built here.
+    pub const fn new(name: &'static str) -> Lifecycle {
+        Lifecycle {
+            name,
+            state: State::Idle,
+            period: 1e-3,
+        }
+    }
+
+    /// Begins a start at `rate_hz`: refuses a rate that is not finite and > 0 or is outside
+    /// `supported` ([`Error::InvalidArgument`], nothing changes); else clears a latched fault and
+    /// gives the servo period (s). The device is `Idle` until [`Lifecycle::started`].
+    pub fn start(&mut self, rate_hz: f64, supported: RangeInclusive<f64>) -> Result<f64> {
+        let name = self.name;
+        if !(rate_hz.is_finite() && rate_hz > 0.0) {
+            return Err(Error::invalid(format!(
+                "{name}: servo rate must be finite and > 0 Hz, got {rate_hz}"
+            )));
+        }
+        if !supported.contains(&rate_hz) {
+            let (lo, hi) = supported.into_inner();
+            return Err(Error::invalid(format!(
+                "{name}: servo rate must be {lo} Hz to {hi} Hz, got {rate_hz} Hz"
+            )));
+        }
+        self.state = State::Idle;
+        self.period = 1.0 / rate_hz;
+        Ok(self.period)
+    }
+
+    /// The device's bring-up succeeded: commands are applied from now.
+    pub fn started(&mut self) {
+        self.state = State::Running;
+    }
+
+    /// Stopped: `Idle`, except that a latched fault stays until the next start.
+    pub fn stop(&mut self) {
+        if self.state == State::Running {
+            self.state = State::Idle;
+        }
+    }
+
+    /// Forgets a latched fault (`Idle`), for a device whose own fault is cleared another way.
+    pub fn reset(&mut self) {
+        self.state = State::Idle;
+    }
+
+    /// Latches the device faulted with `reason`, which every later exchange reports; the first
+    /// reason since start is kept (later faults are its consequences). True for that first one:
+    /// the caller puts the device in its safe state.
+    pub fn fault(&mut self, reason: impl Into<String>) -> bool {
+        if matches!(self.state, State::Faulted(_)) {
+            return false;
+        }
+        self.state = State::Faulted(reason.into());
+        true
+    }
+
+    /// The error of device `id` now: `Faulted` with the latched reason, `NotStarted` when idle,
+    /// `None` when running.
+    pub fn error(&self, id: &str) -> Option<Error> {
+        match &self.state {
+            State::Running => None,
+            State::Idle => Some(Error::NotStarted(id.to_owned())),
+            State::Faulted(reason) => Some(Error::Faulted {
+                device: id.to_owned(),
+                reason: reason.clone(),
+            }),
+        }
+    }
+
+    /// The preamble of every exchange of device `id`: the command to apply (`None` keeps the last
+    /// one), or the error: [`Error::NotFinite`] for a NaN or infinite command, whatever the state
+    /// (the caller applies its safe command instead), else [`Lifecycle::error`].
+    pub fn check_exchange<C: Command>(&self, id: &str, command: Option<&C>) -> Result<Option<C>> {
+        if let Some(c) = command {
+            c.validate()?;
+        }
+        match self.error(id) {
+            None => Ok(command.copied()),
+            Some(e) => Err(e),
+        }
+    }
+
+    /// Where the device is.
+    pub fn status(&self) -> DeviceStatus {
+        match self.state {
+            State::Idle => DeviceStatus::Idle,
+            State::Running => DeviceStatus::Running,
+            State::Faulted(_) => DeviceStatus::Faulted,
+        }
+    }
+
+    /// Whether commands are applied.
+    pub fn is_running(&self) -> bool {
+        self.state == State::Running
+    }
+
+    /// Why the device is faulted, while it is.
+    pub fn fault_reason(&self) -> Option<&str> {
+        match &self.state {
+            State::Faulted(r) => Some(r),
+            _ => None,
+        }
+    }
+
+    /// The servo period (s) of the last start; 1 ms before any.
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::ErrorKind;
+    use crate::units::Vec3;
+
+    const PUSH: MasterCommand = MasterCommand { force: Vec3::X };
+    const NAN: MasterCommand = MasterCommand {
+        force: Vec3::new(f64::NAN, 0.0, 0.0),
+    };
+
+    fn running() -> Lifecycle {
+        let mut l = Lifecycle::new("test");
+        assert_eq!(l.start(500.0, ANY_RATE).unwrap(), 2e-3);
+        assert_eq!(l.status(), DeviceStatus::Idle, "idle until started");
+        l.started();
+        l
+    }
+
+    #[test]
+    fn open_start_running_stop() {
+        let mut l = Lifecycle::new("test");
+        assert_eq!(l.status(), DeviceStatus::Idle);
+        assert_eq!(l.period(), 1e-3);
+        l = running();
+        assert_eq!(l.status(), DeviceStatus::Running);
+        assert!(l.is_running());
+        assert_eq!(l.period(), 2e-3);
+        assert_eq!(l.check_exchange("d", Some(&PUSH)).unwrap(), Some(PUSH));
+        assert_eq!(l.check_exchange::<MasterCommand>("d", None).unwrap(), None);
+        l.stop();
+        assert_eq!(l.status(), DeviceStatus::Idle);
+    }
+
+    #[test]
+    fn an_exchange_before_start_is_not_started_and_applies_nothing() {
+        let l = Lifecycle::new("test");
+        for c in [Some(&PUSH), None] {
+            let e = l.check_exchange("m", c).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::NotStarted);
+            assert_eq!(e.to_string(), "device m is not started; forces are off");
+        }
+    }
+
+    #[test]
+    fn a_nan_command_is_not_finite_in_every_state() {
+        let mut l = running();
+        let slave = SlaveCommand::Position {
+            position: Vec3::ZERO,
+            velocity: Vec3::splat(f64::INFINITY),
+        };
+        let fingertip = CutaneousCommand {
+            force: Vec3::new(0.0, 0.0, f64::NEG_INFINITY),
+        };
+        for _ in 0..2 {
+            let e = l.check_exchange("m", Some(&NAN)).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::NotFinite);
+            assert!(
+                e.to_string().starts_with("master force is not finite"),
+                "{e}"
+            );
+            let e = l.check_exchange("s", Some(&slave)).unwrap_err();
+            assert!(e.to_string().starts_with("slave command is not"), "{e}");
+            let e = l.check_exchange("f", Some(&fingertip)).unwrap_err();
+            assert!(e.to_string().starts_with("fingertip force is not"), "{e}");
+            l.stop();
+        }
+        // It is refused, not latched: the next good command applies.
+        let l = running();
+        l.check_exchange("m", Some(&NAN)).unwrap_err();
+        assert_eq!(l.status(), DeviceStatus::Running);
+        assert_eq!(l.check_exchange("m", Some(&PUSH)).unwrap(), Some(PUSH));
+        assert_eq!(
+            l.check_exchange("s", Some(&SlaveCommand::Hold)).unwrap(),
+            Some(SlaveCommand::SAFE)
+        );
+    }
+
+    #[test]
+    fn a_fault_latches_until_stop_and_start() {
+        let mut l = running();
+        assert!(l.fault("test: the cable came out"));
+        assert!(!l.fault("test: a consequence"), "the first reason is kept");
+        let expect = "device m is faulted: test: the cable came out";
+        for stop in [false, true] {
+            if stop {
+                l.stop();
+            }
+            assert_eq!(l.status(), DeviceStatus::Faulted, "stopped: {stop}");
+            assert_eq!(l.fault_reason(), Some("test: the cable came out"));
+            for c in [Some(&PUSH), None] {
+                let e = l.check_exchange("m", c).unwrap_err();
+                assert_eq!(e.kind(), ErrorKind::Faulted);
+                assert_eq!(e.to_string(), expect);
+            }
+            // A NaN is still reported as such.
+            let e = l.check_exchange("m", Some(&NAN)).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::NotFinite);
+        }
+        // A refused start keeps it.
+        l.start(f64::NAN, ANY_RATE).unwrap_err();
+        assert_eq!(l.status(), DeviceStatus::Faulted);
+        l.start(1000.0, ANY_RATE).unwrap();
+        assert_eq!(l.status(), DeviceStatus::Idle);
+        assert_eq!(l.fault_reason(), None);
+        l.started();
+        assert_eq!(l.check_exchange("m", Some(&PUSH)).unwrap(), Some(PUSH));
+        // `reset` forgets one too.
+        l.fault("x");
+        l.reset();
+        assert_eq!(l.status(), DeviceStatus::Idle);
+    }
+
+    #[test]
+    fn bad_start_rates_are_refused_and_change_nothing() {
+        let mut l = running();
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 0.0, -5.0] {
+            let e = l.start(bad, ANY_RATE).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::InvalidArgument);
+            assert_eq!(
+                e.to_string(),
+                format!("invalid argument: test: servo rate must be finite and > 0 Hz, got {bad}")
+            );
+            assert_eq!(l.status(), DeviceStatus::Running);
+            assert_eq!(l.period(), 2e-3);
+        }
+        for bad in [5.0, 20_000.0] {
+            let e = l.start(bad, 10.0..=10_000.0).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::InvalidArgument);
+            assert_eq!(
+                e.to_string(),
+                format!(
+                    "invalid argument: test: servo rate must be 10 Hz to 10000 Hz, got {bad} Hz"
+                )
+            );
+        }
+        assert_eq!(l.start(10.0, 10.0..=10_000.0).unwrap(), 0.1);
+        assert_eq!(l.start(10_000.0, 10.0..=10_000.0).unwrap(), 1e-4);
+    }
+}
