@@ -104,15 +104,22 @@ impl Lifecycle {
         self.state = State::Idle;
     }
 
-    /// Latches the device faulted with `reason`, which every later exchange reports; the first
-    /// reason since start is kept (later faults are its consequences). True for that first one:
-    /// the caller puts the device in its safe state.
-    pub fn fault(&mut self, reason: impl Into<String>) -> bool {
-        if matches!(self.state, State::Faulted(_)) {
-            return false;
+    /// Latches device `id` faulted with `reason`, which every later exchange reports, and gives
+    /// that error. The first reason since start is kept (later faults are its consequences): the
+    /// caller puts the device in its safe state when [`Lifecycle::status`] was not yet `Faulted`.
+    pub fn fault(&mut self, id: &str, reason: impl Into<String>) -> Error {
+        let reason = match &self.state {
+            State::Faulted(kept) => kept.clone(),
+            _ => {
+                let reason = reason.into();
+                self.state = State::Faulted(reason.clone());
+                reason
+            }
+        };
+        Error::Faulted {
+            device: id.to_owned(),
+            reason,
         }
-        self.state = State::Faulted(reason.into());
-        true
     }
 
     /// The error of device `id` now: `Faulted` with the latched reason, `NotStarted` when idle,
@@ -250,9 +257,14 @@ mod tests {
     #[test]
     fn a_fault_latches_until_stop_and_start() {
         let mut l = running();
-        assert!(l.fault("test: the cable came out"));
-        assert!(!l.fault("test: a consequence"), "the first reason is kept");
         let expect = "device m is faulted: test: the cable came out";
+        let e = l.fault("m", "test: the cable came out");
+        assert_eq!(
+            (e.kind(), e.to_string().as_str()),
+            (ErrorKind::Faulted, expect)
+        );
+        let e = l.fault("m", "test: a consequence");
+        assert_eq!(e.to_string(), expect, "the first reason is kept");
         for stop in [false, true] {
             if stop {
                 l.stop();
@@ -277,7 +289,7 @@ mod tests {
         l.started();
         assert_eq!(l.check_exchange("m", Some(&PUSH)).unwrap(), Some(PUSH));
         // `reset` forgets one too.
-        l.fault("x");
+        l.fault("m", "x");
         l.reset();
         assert_eq!(l.status(), DeviceStatus::Idle);
     }

@@ -209,13 +209,19 @@ impl Drop for PluginSlave {
     }
 }
 
+/// The plugin's name (`haptix_entry`'s): hosts open its devices by it; its messages start with it.
+pub const NAME: &str = match <Epos2Plugin as ExportPlugin>::NAME.to_str() {
+    Ok(n) => n,
+    Err(_) => panic!("the name is not UTF-8"),
+};
+
 /// The EPOS2 plugin.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct Epos2Plugin;
 
 impl Plugin for Epos2Plugin {
     fn name(&self) -> &str {
-        "epos2"
+        NAME
     }
 
     fn version(&self) -> &str {

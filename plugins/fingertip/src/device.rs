@@ -10,9 +10,11 @@
 use std::time::{Duration, Instant};
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
+use haptix::lifecycle::{ANY_RATE, Lifecycle};
 use haptix::units::Aabb;
 use haptix::{
-    Cutaneous, CutaneousCommand, CutaneousState, Device, DeviceInfo, Error, Result, Roles, Vec3,
+    Cutaneous, CutaneousCommand, CutaneousState, Device, DeviceInfo, Error, ErrorKind, Result,
+    Roles, Vec3,
 };
 
 use crate::kinematics::{Geometry, Pose};
@@ -53,11 +55,10 @@ pub struct FingertipDisplay<T: HidTransport> {
     transport: T,
     cfg: DriverConfig,
     info: DeviceInfo,
-    status: DeviceStatus,
+    life: Lifecycle,
     stiffness: f64,
     limits: protocol::Limits,
     seq: u16,
-    dt: f64,
     t: f64,
     targets: [f32; 3],
     target: Vec3,
@@ -116,11 +117,10 @@ impl<T: HidTransport> FingertipDisplay<T> {
             transport,
             cfg,
             info: device_info,
-            status: DeviceStatus::Idle,
+            life: Lifecycle::new(crate::NAME),
             stiffness,
             limits,
             seq: 0,
-            dt: 1e-3,
             t: 0.0,
             targets: [0.0; 3],
             target: Vec3::ZERO,
@@ -210,10 +210,7 @@ impl<T: HidTransport> FingertipDisplay<T> {
             .map_err(|e| self.step_err("handshake", e))?;
         self.seq = st.ack;
         if st.faults & FAULT_ESTOP != 0 {
-            return Err(Error::Faulted {
-                device: self.info.id.clone(),
-                reason: "the display's emergency stop is latched; clear it first".into(),
-            });
+            return Err(self.life.fault(&self.info.id, ESTOP));
         }
         // 2. Arm the watchdog with the motors off, and see it armed with the time asked for.
         let st = self
@@ -285,7 +282,7 @@ impl<T: HidTransport> FingertipDisplay<T> {
     pub fn estop(&mut self) -> Result<()> {
         self.targets = [0.0; 3];
         self.send(CMD_ESTOP)?;
-        self.status = DeviceStatus::Faulted;
+        self.life.fault(&self.info.id, ESTOP);
         Ok(())
     }
 
@@ -293,10 +290,13 @@ impl<T: HidTransport> FingertipDisplay<T> {
     pub fn clear_estop(&mut self) -> Result<()> {
         self.targets = [0.0; 3];
         self.send(CMD_CLEAR_ESTOP)?;
-        self.status = DeviceStatus::Idle;
+        self.life.reset();
         Ok(())
     }
 }
+
+/// Why the display is faulted: only [`FingertipDisplay::clear_estop`] clears it, not `start`.
+const ESTOP: &str = "the display's emergency stop is latched; clear it first";
 
 impl<T: HidTransport> Device for FingertipDisplay<T> {
     fn info(&self) -> &DeviceInfo {
@@ -304,36 +304,25 @@ impl<T: HidTransport> Device for FingertipDisplay<T> {
     }
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
-        if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
-            return Err(Error::invalid(format!(
-                "servo rate must be finite and > 0 Hz, got {servo_rate_hz}"
-            )));
+        if let Some(e @ Error::Faulted { .. }) = self.life.error(&self.info.id) {
+            return Err(e);
         }
-        if self.status == DeviceStatus::Faulted {
-            return Err(Error::Faulted {
-                device: self.info.id.clone(),
-                reason: "emergency stop latched; clear it first".into(),
-            });
-        }
-        self.dt = 1.0 / servo_rate_hz;
+        self.life.start(servo_rate_hz, ANY_RATE)?;
         self.targets = [0.0; 3];
         self.target = Vec3::ZERO;
         match self.start_sequence() {
             Ok(()) => {
-                self.status = DeviceStatus::Running;
+                self.life.started();
                 Ok(())
             }
             Err(e) => {
                 let off = self.motors_off();
                 let tail = self.off_tail(off);
                 Err(match e {
-                    Error::Faulted { device, reason } => {
-                        self.status = DeviceStatus::Faulted;
-                        Error::Faulted {
-                            device,
-                            reason: format!("{reason}; {tail}"),
-                        }
-                    }
+                    Error::Faulted { device, reason } => Error::Faulted {
+                        device,
+                        reason: format!("{reason}; {tail}"),
+                    },
                     Error::Timeout(m) => Error::Timeout(format!("{m}; {tail}")),
                     Error::Device { device, message } => Error::Device {
                         device,
@@ -346,10 +335,8 @@ impl<T: HidTransport> Device for FingertipDisplay<T> {
     }
 
     fn stop(&mut self) -> Result<()> {
-        let was_running = self.status == DeviceStatus::Running;
-        if self.status != DeviceStatus::Faulted {
-            self.status = DeviceStatus::Idle;
-        }
+        let was_running = self.life.is_running();
+        self.life.stop();
         if !was_running {
             self.targets = [0.0; 3];
             self.target = Vec3::ZERO;
@@ -361,7 +348,7 @@ impl<T: HidTransport> Device for FingertipDisplay<T> {
     }
 
     fn status(&self) -> DeviceStatus {
-        self.status
+        self.life.status()
     }
 
     fn as_cutaneous(&mut self) -> Option<&mut dyn Cutaneous> {
@@ -371,28 +358,22 @@ impl<T: HidTransport> Device for FingertipDisplay<T> {
 
 impl<T: HidTransport> Cutaneous for FingertipDisplay<T> {
     fn exchange(&mut self, command: Option<&CutaneousCommand>) -> Result<CutaneousState> {
-        if let Some(c) = command
-            && let Err(e) = c.validate()
-        {
-            self.targets = [0.0; 3];
-            self.target = Vec3::ZERO;
-            let _ = self.send(if self.status == DeviceStatus::Running {
-                CMD_ENABLE
-            } else {
-                0
-            });
-            return Err(e);
-        }
-        match self.status {
-            DeviceStatus::Running => {}
-            DeviceStatus::Idle => return Err(Error::NotStarted(self.info.id.clone())),
-            DeviceStatus::Faulted => {
-                return Err(Error::Faulted {
-                    device: self.info.id.clone(),
-                    reason: "emergency stop latched".into(),
-                });
+        let command = match self.life.check_exchange(&self.info.id, command) {
+            Ok(c) => c,
+            Err(e) => {
+                if e.kind() == ErrorKind::NotFinite {
+                    // The safe command: the platform retracts.
+                    self.targets = [0.0; 3];
+                    self.target = Vec3::ZERO;
+                    let _ = self.send(if self.life.is_running() {
+                        CMD_ENABLE
+                    } else {
+                        0
+                    });
+                }
+                return Err(e);
             }
-        }
+        };
         let g = self.cfg.geometry;
         if let Some(c) = command {
             let f = haptix::units::clamp_norm(c.force, f64::from(self.limits.max_force));
@@ -406,18 +387,14 @@ impl<T: HidTransport> Cutaneous for FingertipDisplay<T> {
         self.send(CMD_ENABLE)?;
         let state = self.poll()?;
         if state.faults & FAULT_ESTOP != 0 {
-            self.status = DeviceStatus::Faulted;
-            return Err(Error::Faulted {
-                device: self.info.id.clone(),
-                reason: "the display's emergency stop is latched".into(),
-            });
+            return Err(self.life.fault(&self.info.id, ESTOP));
         }
         let lengths = g.lengths_of_motors(state.motors.map(f64::from));
         if let Ok(p) = g.pose_of_lengths_from(lengths, self.measured_pose) {
             self.measured_pose = p;
         }
         let total: f64 = state.forces.iter().map(|f| f64::from(*f)).sum();
-        self.t += self.dt;
+        self.t += self.life.period();
         Ok(CutaneousState {
             t: self.t,
             force: Geometry::normal(&self.measured_pose) * total,

@@ -34,6 +34,12 @@ struct Config {
     sim_max_force: Option<f64>,
 }
 
+/// The plugin's name (`haptix_entry`'s): hosts open its devices by it; its messages start with it.
+pub const NAME: &str = match <FingertipPlugin as ExportPlugin>::NAME.to_str() {
+    Ok(n) => n,
+    Err(_) => panic!("the name is not UTF-8"),
+};
+
 /// The fingertip display plugin.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct FingertipPlugin;
@@ -51,7 +57,7 @@ impl FingertipPlugin {
 
 impl Plugin for FingertipPlugin {
     fn name(&self) -> &str {
-        "fingertip"
+        NAME
     }
 
     fn version(&self) -> &str {

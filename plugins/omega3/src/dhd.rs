@@ -148,7 +148,7 @@ impl std::fmt::Debug for Dhd {
 
 /// Where the DHD library is looked for, and the error when it is missing.
 const LIBRARY: VendorLibrary<'static> = VendorLibrary {
-    plugin: "omega3",
+    plugin: crate::NAME,
     description: "Force Dimension's DHD library",
     env_var: LIBRARY_VAR,
     defaults: DEFAULT_LIBRARIES,

@@ -153,6 +153,12 @@ impl Omega3Config {
     }
 }
 
+/// The plugin's name (`haptix_entry`'s): hosts open its devices by it; its messages start with it.
+pub const NAME: &str = match <Omega3Plugin as ExportPlugin>::NAME.to_str() {
+    Ok(n) => n,
+    Err(_) => panic!("the name is not UTF-8"),
+};
+
 /// The omega3 plugin: the omega.3 devices the DHD library sees.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct Omega3Plugin;
@@ -204,7 +210,7 @@ impl Omega3Plugin {
 
 impl Plugin for Omega3Plugin {
     fn name(&self) -> &str {
-        "omega3"
+        NAME
     }
 
     fn version(&self) -> &str {

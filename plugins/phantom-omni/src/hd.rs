@@ -140,7 +140,7 @@ impl std::fmt::Debug for HdLibrary {
 
 /// Where the HD library is looked for, and the error when it is missing.
 const LIBRARY: VendorLibrary<'static> = VendorLibrary {
-    plugin: "phantom-omni",
+    plugin: crate::NAME,
     description: "OpenHaptics' HD library",
     env_var: LIBRARY_VAR,
     defaults: DEFAULT_LIBRARIES,

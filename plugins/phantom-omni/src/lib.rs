@@ -108,13 +108,19 @@ impl OmniConfig {
     }
 }
 
+/// The plugin's name (`haptix_entry`'s): hosts open its devices by it; its messages start with it.
+pub const NAME: &str = match <OmniPlugin as ExportPlugin>::NAME.to_str() {
+    Ok(n) => n,
+    Err(_) => panic!("the name is not UTF-8"),
+};
+
 /// The phantom-omni plugin.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct OmniPlugin;
 
 impl Plugin for OmniPlugin {
     fn name(&self) -> &str {
-        "phantom-omni"
+        NAME
     }
 
     fn version(&self) -> &str {

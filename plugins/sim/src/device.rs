@@ -4,6 +4,7 @@ use haptix::device::{
     Capabilities, Cutaneous, CutaneousCommand, CutaneousState, Device, DeviceInfo, DeviceStatus,
     Limits, Master, MasterCommand, MasterState, Roles, Slave, SlaveCommand, SlaveState,
 };
+use haptix::lifecycle::{ANY_RATE, Lifecycle};
 use haptix::units::Aabb;
 use haptix::{Error, Result, Vec3};
 use rand_chacha::ChaCha8Rng;
@@ -18,8 +19,7 @@ use crate::models::{self, FingertipModel, MasterModel, Operator, SlaveMode, Slav
 /// role, after the first exchange following `start`.
 pub struct SimDevice {
     info: DeviceInfo,
-    status: DeviceStatus,
-    dt: f64,
+    life: Lifecycle,
     master: Option<(MasterModel, bool)>,
     slave: Option<(SlaveModel, bool)>,
     fingertip: Option<(FingertipModel, bool)>,
@@ -30,7 +30,7 @@ impl std::fmt::Debug for SimDevice {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SimDevice")
             .field("info", &self.info)
-            .field("status", &self.status)
+            .field("life", &self.life)
             .finish()
     }
 }
@@ -124,8 +124,7 @@ impl SimDevice {
         };
         Ok(SimDevice {
             info,
-            status: DeviceStatus::Idle,
-            dt: 1e-3,
+            life: Lifecycle::new(crate::NAME),
             master: master.map(|m| (m, false)),
             slave: slave.map(|s| (s, false)),
             fingertip: fingertip.map(|f| (f, false)),
@@ -186,17 +185,6 @@ impl SimDevice {
         s.environment = environment;
         Ok(self)
     }
-
-    fn running(&self) -> Result<()> {
-        match self.status {
-            DeviceStatus::Running => Ok(()),
-            DeviceStatus::Idle => Err(Error::NotStarted(self.info.id.clone())),
-            DeviceStatus::Faulted => Err(Error::Faulted {
-                device: self.info.id.clone(),
-                reason: "latched".into(),
-            }),
-        }
-    }
 }
 
 impl Device for SimDevice {
@@ -205,12 +193,7 @@ impl Device for SimDevice {
     }
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
-        if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
-            return Err(Error::invalid(format!(
-                "servo rate must be finite and > 0 Hz, got {servo_rate_hz}"
-            )));
-        }
-        self.dt = 1.0 / servo_rate_hz;
+        self.life.start(servo_rate_hz, ANY_RATE)?;
         if let Some((m, first)) = &mut self.master {
             m.reset();
             *first = true;
@@ -223,7 +206,7 @@ impl Device for SimDevice {
             f.reset();
             *first = true;
         }
-        self.status = DeviceStatus::Running;
+        self.life.started();
         Ok(())
     }
 
@@ -238,12 +221,12 @@ impl Device for SimDevice {
             f.target = Vec3::ZERO;
             f.rendered = Vec3::ZERO;
         }
-        self.status = DeviceStatus::Idle;
+        self.life.stop();
         Ok(())
     }
 
     fn status(&self) -> DeviceStatus {
-        self.status
+        self.life.status()
     }
 
     fn as_master(&mut self) -> Option<&mut dyn Master> {
@@ -273,15 +256,16 @@ impl Device for SimDevice {
 
 impl Master for SimDevice {
     fn exchange(&mut self, command: Option<&MasterCommand>) -> Result<MasterState> {
-        if let Some(c) = command {
-            c.validate().inspect_err(|_| {
+        // Refused: the safe command (zero force).
+        let command = self
+            .life
+            .check_exchange(&self.info.id, command)
+            .inspect_err(|_| {
                 if let Some((m, _)) = &mut self.master {
                     m.latch(Vec3::ZERO);
                 }
             })?;
-        }
-        self.running()?;
-        let dt = self.dt;
+        let dt = self.life.period();
         let fingertip = self
             .fingertip
             .as_ref()
@@ -309,15 +293,15 @@ impl Master for SimDevice {
 
 impl Slave for SimDevice {
     fn exchange(&mut self, command: Option<&SlaveCommand>) -> Result<SlaveState> {
-        if let Some(c) = command {
-            c.validate().inspect_err(|_| {
+        let command = self
+            .life
+            .check_exchange(&self.info.id, command)
+            .inspect_err(|_| {
                 if let Some((s, _)) = &mut self.slave {
                     s.hold();
                 }
             })?;
-        }
-        self.running()?;
-        let dt = self.dt;
+        let dt = self.life.period();
         let (s, first) = self
             .slave
             .as_mut()
@@ -330,9 +314,9 @@ impl Slave for SimDevice {
             None => {}
             Some(SlaveCommand::Hold) => s.hold(),
             Some(SlaveCommand::Position { position, velocity }) => {
-                s.mode = SlaveMode::Position(s.cfg.workspace.clamp(*position), *velocity)
+                s.mode = SlaveMode::Position(s.cfg.workspace.clamp(position), velocity)
             }
-            Some(SlaveCommand::Force(f)) => s.mode = SlaveMode::Force(*f),
+            Some(SlaveCommand::Force(f)) => s.mode = SlaveMode::Force(f),
         }
         Ok(SlaveState {
             t: s.t,
@@ -345,15 +329,15 @@ impl Slave for SimDevice {
 
 impl Cutaneous for SimDevice {
     fn exchange(&mut self, command: Option<&CutaneousCommand>) -> Result<CutaneousState> {
-        if let Some(c) = command {
-            c.validate().inspect_err(|_| {
+        let command = self
+            .life
+            .check_exchange(&self.info.id, command)
+            .inspect_err(|_| {
                 if let Some((f, _)) = &mut self.fingertip {
                     f.target = Vec3::ZERO;
                 }
             })?;
-        }
-        self.running()?;
-        let dt = self.dt;
+        let dt = self.life.period();
         let (f, first) = self
             .fingertip
             .as_mut()

@@ -24,13 +24,19 @@ pub use config::SimConfig;
 pub use device::{DEVICES, SimDevice};
 pub use models::{HandInput, Operator};
 
+/// The plugin's name (`haptix_entry`'s): hosts open its devices by it; its messages start with it.
+pub const NAME: &str = match <SimPlugin as ExportPlugin>::NAME.to_str() {
+    Ok(n) => n,
+    Err(_) => panic!("the name is not UTF-8"),
+};
+
 /// The sim plugin: offers the devices of [`DEVICES`].
 #[derive(Debug, Default, Clone, Copy)]
 pub struct SimPlugin;
 
 impl Plugin for SimPlugin {
     fn name(&self) -> &str {
-        "sim"
+        NAME
     }
 
     fn version(&self) -> &str {
