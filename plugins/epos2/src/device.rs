@@ -13,8 +13,11 @@
 use std::time::{Duration, Instant};
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
+use haptix::lifecycle::Lifecycle;
 use haptix::units::Aabb;
-use haptix::{Device, DeviceInfo, Error, Result, Roles, Slave, SlaveCommand, SlaveState, Vec3};
+use haptix::{
+    Device, DeviceInfo, Error, ErrorKind, Result, Roles, Slave, SlaveCommand, SlaveState, Vec3,
+};
 
 use crate::bus::{BusError, CanBus, CanFrame};
 use crate::canopen::{
@@ -192,9 +195,7 @@ pub struct Epos2Slave<B: CanBus> {
     cfg: SlaveConfig,
     info: DeviceInfo,
     axes: Vec<Axis>,
-    status: DeviceStatus,
-    fault: Option<String>,
-    dt: f64,
+    life: Lifecycle,
     t: f64,
     ticks: u64,
     hb_every: u64,
@@ -215,7 +216,7 @@ pub struct Epos2Slave<B: CanBus> {
 
 fn dev_err(message: impl Into<String>) -> Error {
     Error::Device {
-        device: "epos2".into(),
+        device: crate::NAME.into(),
         message: message.into(),
     }
 }
@@ -323,9 +324,7 @@ impl<B: CanBus> Epos2Slave<B> {
             cfg,
             info,
             axes,
-            status: DeviceStatus::Idle,
-            fault: None,
-            dt: 1e-3,
+            life: Lifecycle::new(crate::NAME),
             t: 0.0,
             ticks: 0,
             hb_every: 10,
@@ -542,7 +541,7 @@ impl<B: CanBus> Epos2Slave<B> {
 
     /// `start` without the undo: set-points, guard, enable, NMT start, each step checked.
     fn start_sequence(&mut self) -> Result<()> {
-        let period_us = (self.dt * 1e6).round() as u32;
+        let period_us = (self.life.period() * 1e6).round() as u32;
         // 1. Cycle and set-points (current 0, position = present position): no jump, no torque.
         for k in 0..self.axes.len() {
             let n = self.axes[k].cfg.node;
@@ -600,30 +599,39 @@ impl<B: CanBus> Epos2Slave<B> {
         Ok(())
     }
 
-    fn faulted_error(&self) -> Error {
-        Error::Faulted {
-            device: self.info.id.clone(),
-            reason: self.fault.clone().unwrap_or_default(),
-        }
-    }
-
     fn bus_error(&mut self, e: BusError) -> Error {
         let msg = e.to_string();
         if matches!(e, BusError::BusOff) {
-            self.latch(format!("{msg}: all axes stopped"));
+            let _ = self.latch(format!("{msg}: all axes stopped"));
         }
         dev_err(msg)
     }
 
     /// Latches the fault and zeroes every axis: quick stop with current 0 by RPDO + SYNC.
-    fn latch(&mut self, reason: String) {
-        let first = self.fault.is_none();
-        if first {
-            self.fault = Some(reason);
-        }
-        self.status = DeviceStatus::Faulted;
+    fn latch(&mut self, reason: String) -> Error {
+        let first = self.life.status() != DeviceStatus::Faulted;
+        let e = self.life.fault(&self.info.id, reason);
         if first {
             self.zero_outputs();
+        }
+        e
+    }
+
+    /// The safe command after a refused one: every axis holds where it is, current 0.
+    fn hold_here(&mut self) {
+        for a in &mut self.axes {
+            a.hold = a.position;
+            a.setpoint = a.position;
+            a.setpoint_qc = a.cfg.units.si_to_qc(a.position);
+            a.command_ma = 0;
+        }
+        self.last = SlaveCommand::Hold;
+        if self.life.is_running() {
+            for k in 0..self.axes.len() {
+                let a = &self.axes[k];
+                let f = encode_rpdo1(a.cfg.node, cw::ENABLE_OPERATION, a.setpoint_qc, 0);
+                let _ = self.bus.send(&f);
+            }
         }
     }
 
@@ -657,7 +665,7 @@ impl<B: CanBus> Epos2Slave<B> {
                     let a = &mut self.axes[k];
                     let x = a.cfg.units.qc_to_si(qc);
                     if a.fresh || a.statusword != 0 {
-                        a.velocity = (x - a.position) / self.dt;
+                        a.velocity = (x - a.position) / self.life.period();
                     }
                     a.statusword = sw;
                     a.position = x;
@@ -678,7 +686,7 @@ impl<B: CanBus> Epos2Slave<B> {
                         self.last_emcy = Some(e);
                     } else if e.code != 0 {
                         self.last_emcy = Some(e);
-                        self.latch(format!(
+                        let _ = self.latch(format!(
                             "EMCY from node {}: error {:#06x} ({}), register {:#04x}; all axes stopped",
                             e.node,
                             e.code,
@@ -721,7 +729,7 @@ impl<B: CanBus> Epos2Slave<B> {
 
     /// Why the device is faulted.
     pub fn fault_reason(&self) -> Option<&str> {
-        self.fault.as_deref()
+        self.life.fault_reason()
     }
 
     /// The statusword of each axis as last received.
@@ -826,13 +834,8 @@ impl<B: CanBus> Device for Epos2Slave<B> {
     }
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
-        if !(servo_rate_hz.is_finite() && (10.0..=10_000.0).contains(&servo_rate_hz)) {
-            return Err(Error::invalid("epos2: servo rate must be 10 Hz to 10 kHz"));
-        }
-        self.dt = 1.0 / servo_rate_hz;
-        self.hb_every = ((f64::from(self.cfg.heartbeat_ms) * 1e-3 / self.dt).round() as u64).max(1);
-        self.fault = None;
-        self.status = DeviceStatus::Idle;
+        let dt = self.life.start(servo_rate_hz, 10.0..=10_000.0)?;
+        self.hb_every = ((f64::from(self.cfg.heartbeat_ms) * 1e-3 / dt).round() as u64).max(1);
         self.starting = true;
         let r = self.start_sequence();
         self.starting = false;
@@ -840,7 +843,7 @@ impl<B: CanBus> Device for Epos2Slave<B> {
             Ok(()) => {
                 self.last_emcy = None;
                 self.last = SlaveCommand::Hold;
-                self.status = DeviceStatus::Running;
+                self.life.started();
                 Ok(())
             }
             Err(e) => {
@@ -855,10 +858,8 @@ impl<B: CanBus> Device for Epos2Slave<B> {
     fn stop(&mut self) -> Result<()> {
         // Forces first, by PDO (quick stop, current 0), then power off by SDO.
         self.zero_outputs();
-        let was_running = self.status == DeviceStatus::Running;
-        if self.status != DeviceStatus::Faulted {
-            self.status = DeviceStatus::Idle;
-        }
+        let was_running = self.life.is_running();
+        self.life.stop();
         let r = self.power_off(0..self.axes.len(), true);
         // A drive that is still powered keeps its consumer: the host now falls silent on purpose.
         self.guarding = false;
@@ -869,7 +870,7 @@ impl<B: CanBus> Device for Epos2Slave<B> {
     }
 
     fn status(&self) -> DeviceStatus {
-        self.status
+        self.life.status()
     }
 
     fn as_slave(&mut self) -> Option<&mut dyn Slave> {
@@ -879,38 +880,19 @@ impl<B: CanBus> Device for Epos2Slave<B> {
 
 impl<B: CanBus> Slave for Epos2Slave<B> {
     fn exchange(&mut self, command: Option<&SlaveCommand>) -> Result<SlaveState> {
-        if let Some(c) = command
-            && let Err(e) = c.validate()
-        {
-            for a in &mut self.axes {
-                a.hold = a.position;
-                a.setpoint = a.position;
-                a.setpoint_qc = a.cfg.units.si_to_qc(a.position);
-                a.command_ma = 0;
-            }
-            self.last = SlaveCommand::Hold;
-            if self.status == DeviceStatus::Running {
-                for k in 0..self.axes.len() {
-                    let a = &self.axes[k];
-                    let f = encode_rpdo1(a.cfg.node, cw::ENABLE_OPERATION, a.setpoint_qc, 0);
-                    let _ = self.bus.send(&f);
+        let command = match self.life.check_exchange(&self.info.id, command) {
+            Ok(c) => c,
+            Err(e) => {
+                match e.kind() {
+                    ErrorKind::NotFinite => self.hold_here(),
+                    ErrorKind::Faulted => self.zero_outputs(),
+                    _ => {}
                 }
+                return Err(e);
             }
-            return Err(e);
-        }
-        match self.status {
-            DeviceStatus::Running => {}
-            DeviceStatus::Faulted => {
-                self.zero_outputs();
-                return Err(Error::Faulted {
-                    device: self.info.id.clone(),
-                    reason: self.fault.clone().unwrap_or_default(),
-                });
-            }
-            DeviceStatus::Idle => return Err(Error::NotStarted(self.info.id.clone())),
-        }
+        };
         let mode = self.cfg.mode;
-        let (kp, kd, dt) = (self.cfg.kp, self.cfg.kd, self.dt);
+        let (kp, kd, dt) = (self.cfg.kp, self.cfg.kd, self.life.period());
         if let (ControlMode::Position, Some(SlaveCommand::Force(_))) = (mode, command) {
             return Err(Error::Unsupported(
                 "epos2 in position mode takes position commands (configure mode = \"current\")"
@@ -918,7 +900,7 @@ impl<B: CanBus> Slave for Epos2Slave<B> {
             ));
         }
         // `None` keeps the last command: a position ramp keeps ramping, a hold keeps holding.
-        let cmd = command.copied().unwrap_or(self.last);
+        let cmd = command.unwrap_or(self.last);
         let latch_hold =
             matches!(command, Some(SlaveCommand::Hold)) && self.last != SlaveCommand::Hold;
         self.last = cmd;
@@ -987,7 +969,7 @@ impl<B: CanBus> Slave for Epos2Slave<B> {
                 self.axes[k].missed += 1;
                 if self.axes[k].missed >= self.cfg.max_missed_tpdo {
                     let n = self.cfg.max_missed_tpdo;
-                    self.latch(format!(
+                    let _ = self.latch(format!(
                         "node {}: no TPDO for {n} cycles; all axes stopped",
                         a.cfg.node
                     ));
@@ -996,23 +978,23 @@ impl<B: CanBus> Slave for Epos2Slave<B> {
                 self.axes[k].missed = 0;
                 let s = State::from_statusword(a.statusword);
                 if s != State::OperationEnabled {
-                    self.latch(format!(
+                    let _ = self.latch(format!(
                         "node {}: drive left operation enabled (statusword {:#06x}, {s:?}); all axes stopped",
                         a.cfg.node, a.statusword
                     ));
                 }
             }
             if self.cfg.node_heartbeat_ms > 0 && self.t - a.last_heartbeat > hb_limit {
-                self.latch(format!(
+                let _ = self.latch(format!(
                     "node {}: heartbeat lost; all axes stopped",
                     a.cfg.node
                 ));
             }
         }
-        if self.status == DeviceStatus::Faulted {
-            return Err(self.faulted_error());
+        match self.life.error(&self.info.id) {
+            Some(e) => Err(e),
+            None => Ok(self.state()),
         }
-        Ok(self.state())
     }
 }
 
@@ -1021,8 +1003,7 @@ impl<B: CanBus> Epos2Slave<B> {
     /// the fault (every axis quick stop, current 0) and reports it.
     fn tick_send(&mut self, f: &CanFrame) -> Result<()> {
         if let Err(e) = self.send(f) {
-            self.latch(format!("{e}; all axes stopped"));
-            return Err(self.faulted_error());
+            return Err(self.latch(format!("{e}; all axes stopped")));
         }
         Ok(())
     }
