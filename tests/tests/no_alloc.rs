@@ -136,3 +136,73 @@ operator = { kind = "hand", stiffness = 200.0, damping = 10.0, path = { kind = "
     let peak = rows.iter().map(|r| r.force_applied.z).fold(0.0, f64::max);
     assert!(peak > 0.5, "the operator felt the wall: peak {peak} N");
 }
+
+/// The passivity pipeline's ticks (both layers; tanks, packets, the work model, the agreement with
+/// the safety layer's rate limit) allocate nothing either: a sim master pushed by a hand into a
+/// force-driven slave against a 2 N/mm wall, through a delay line.
+#[test]
+fn passivity_ticks_allocate_nothing() {
+    use haptix::render::passivity::{Feedback, Layer, PassivityConfig, TdpaConfig};
+    for layer in [Layer::TwoLayer, Layer::Tdpa(TdpaConfig::default())] {
+        let mut master = haptix_sim::SimPlugin
+            .open(
+                "master",
+                r#"[master]
+operator = { kind = "hand", stiffness = 200.0, damping = 10.0, path = { kind = "sine", center = [0, 0, 0.015], axis = [0, 0, 1], amplitude = 0.01, frequency = 0.5 } }"#,
+            )
+            .unwrap();
+        let mut slave = haptix_sim::SimPlugin
+            .open("slave", "[slave]\nmax_force = 40.0\nenvironment = { kind = \"wall\", point = [0, 0, 0.02], normal = [0, 0, -1], stiffness = 2000.0, damping = 0.0 }")
+            .unwrap();
+        master.start(1000.0).unwrap();
+        slave.start(1000.0).unwrap();
+        let (pm, ps) = PassivityConfig {
+            feedback: Feedback::KC,
+            layer,
+            ..Default::default()
+        }
+        .halves()
+        .unwrap();
+        let tank = pm.tank_probe();
+        let (m_end, s_end) = DelayLine::pair(DelayLineConfig::constant(0.05)).unwrap();
+        let mut m = MasterSide::new(
+            master,
+            Box::new(pm),
+            Box::new(m_end),
+            MasterSideConfig::default(),
+        )
+        .unwrap();
+        let mut s = SlaveSide::new(
+            slave,
+            Box::new(ps),
+            Box::new(s_end),
+            SlaveSideConfig::default(),
+        )
+        .unwrap();
+        let mut allocations = 0;
+        for k in 0..5200u64 {
+            let tick = Tick {
+                index: k,
+                t: k as f64 * 1e-3,
+                dt: 1e-3,
+                lateness: 0.0,
+                watchdog: 0,
+            };
+            let (_, n) = armed(|| {
+                m.tick(&tick);
+                s.tick(&tick);
+            });
+            if k >= 200 {
+                allocations += n;
+            }
+        }
+        assert!(m.error().is_none() && s.error().is_none());
+        assert_eq!(allocations, 0, "{layer:?}: allocations in 5000 ticks");
+        // Real work: energy moved through the tanks.
+        let (_, totals) = tank.read();
+        assert!(
+            totals.work.abs() > 1e-5 && totals.received > 0.0,
+            "{totals:?}"
+        );
+    }
+}
