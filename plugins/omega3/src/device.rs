@@ -4,6 +4,7 @@ use std::ffi::{c_char, c_int};
 use std::sync::Mutex;
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
+use haptix::lifecycle::{ANY_RATE, Lifecycle};
 use haptix::units::{Aabb, clamp_norm};
 use haptix::{Device, DeviceInfo, Error, Master, MasterCommand, MasterState, Result, Roles, Vec3};
 
@@ -35,8 +36,7 @@ pub struct Omega3Device {
     id: c_char,
     info: DeviceInfo,
     cfg: Omega3Config,
-    status: DeviceStatus,
-    dt: f64,
+    life: Lifecycle,
     ticks: u64,
     force: Vec3,
     saturated: u64,
@@ -46,8 +46,6 @@ pub struct Omega3Device {
     watchdog_armed: bool,
     /// The device was found disconnected: stop and close treat it as stopped.
     gone: bool,
-    /// Why the device faulted, for the ticks that follow.
-    fault_reason: Option<String>,
     closed: bool,
 }
 
@@ -56,7 +54,7 @@ impl std::fmt::Debug for Omega3Device {
         f.debug_struct("Omega3Device")
             .field("info", &self.info)
             .field("dhd", &self.dhd)
-            .field("status", &self.status)
+            .field("life", &self.life)
             .finish()
     }
 }
@@ -186,15 +184,13 @@ impl Omega3Device {
             id,
             info,
             cfg: cfg.clone(),
-            status: DeviceStatus::Idle,
-            dt: 1e-3,
+            life: Lifecycle::new(crate::NAME),
             ticks: 0,
             force: Vec3::ZERO,
             saturated: 0,
             forces_on: false,
             watchdog_armed: false,
             gone: false,
-            fault_reason: None,
             closed: false,
         })
     }
@@ -269,15 +265,10 @@ impl Omega3Device {
 
     /// Latches the fault, puts the device in BRAKE mode and builds the error.
     fn fault(&mut self, reason: String) -> Error {
-        self.status = DeviceStatus::Faulted;
         self.brake();
         let after = self.forces_after_brake();
-        let e = Error::Faulted {
-            device: self.info.id.clone(),
-            reason: format!("omega3: {reason}; {after}"),
-        };
-        self.fault_reason = Some(reason);
-        e
+        self.life
+            .fault(&self.info.id, format!("{}: {reason}; {after}", crate::NAME))
     }
 
     /// A failing call during a tick: the fault, with the cause decoded.
@@ -365,27 +356,22 @@ impl Device for Omega3Device {
     }
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
-        if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
-            return Err(Error::invalid("servo rate must be finite and > 0"));
-        }
         if self.gone {
             return Err(Error::Device {
                 device: self.info.id.clone(),
                 message: "omega3: the device was disconnected; plug it in and open it again".into(),
             });
         }
-        self.dt = 1.0 / servo_rate_hz;
+        self.life.start(servo_rate_hz, ANY_RATE)?;
         self.force = Vec3::ZERO;
         self.forces_on = false;
-        self.fault_reason = None;
         match self.arm() {
             Ok(()) => {
-                self.status = DeviceStatus::Running;
+                self.life.started();
                 Ok(())
             }
             Err(why) => {
                 self.brake();
-                self.status = DeviceStatus::Idle;
                 Err(Error::Device {
                     device: self.info.id.clone(),
                     message: format!(
@@ -398,7 +384,7 @@ impl Device for Omega3Device {
 
     fn stop(&mut self) -> Result<()> {
         self.force = Vec3::ZERO;
-        self.status = DeviceStatus::Idle;
+        self.life.stop();
         if self.gone {
             self.forces_on = false;
             return Ok(());
@@ -433,7 +419,7 @@ impl Device for Omega3Device {
     }
 
     fn status(&self) -> DeviceStatus {
-        self.status
+        self.life.status()
     }
 
     fn as_master(&mut self) -> Option<&mut dyn Master> {
@@ -443,26 +429,16 @@ impl Device for Omega3Device {
 
 impl Master for Omega3Device {
     fn exchange(&mut self, command: Option<&MasterCommand>) -> Result<MasterState> {
-        if let Some(c) = command
-            && let Err(e) = c.validate()
-        {
-            self.force = Vec3::ZERO;
-            if self.forces_on {
-                self.dhd.set_force([0.0; 3], self.id);
-            }
-            return Err(e);
-        }
-        match self.status {
-            DeviceStatus::Running => {}
-            DeviceStatus::Idle => return Err(Error::NotStarted(self.info.id.clone())),
-            DeviceStatus::Faulted => {
-                let reason = self.fault_reason.as_deref().unwrap_or("a fault");
-                return Err(Error::Faulted {
-                    device: self.info.id.clone(),
-                    reason: format!("omega3: still faulted after {reason}; stop and start again"),
-                });
-            }
-        }
+        // Refused: zero force (forces are already off unless running).
+        let command = self
+            .life
+            .check_exchange(&self.info.id, command)
+            .inspect_err(|_| {
+                self.force = Vec3::ZERO;
+                if self.forces_on {
+                    self.dhd.set_force([0.0; 3], self.id);
+                }
+            })?;
         let id = self.id;
         if !self.forces_on {
             // The first tick since start: forces come on here, with the watchdog already armed,
@@ -496,7 +472,7 @@ impl Master for Omega3Device {
         if rc == dhd::DHD_MOTOR_SATURATED {
             self.saturated += 1;
         }
-        let t = self.ticks as f64 * self.dt;
+        let t = self.ticks as f64 * self.life.period();
         self.ticks += 1;
         Ok(MasterState {
             t,

@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use haptix::device::{Capabilities, DeviceStatus, Limits};
+use haptix::lifecycle::{ANY_RATE, Lifecycle};
 use haptix::units::{Aabb, clamp_norm, mm_to_m};
 use haptix::{Device, DeviceInfo, Error, Master, MasterCommand, MasterState, Result, Roles, Vec3};
 
@@ -479,11 +480,9 @@ pub struct OmniDevice {
     scheduled: hd::SchedulerHandle,
     info: DeviceInfo,
     cfg: OmniConfig,
-    status: DeviceStatus,
-    /// Why the device is latched faulted (the reason each later `exchange` repeats). Every message
-    /// of the plugin carries one `phantom-omni: ` and no other prefix: the host says which device.
-    fault: Option<String>,
-    dt: f64,
+    /// Every message of the plugin carries one `phantom-omni: ` and no other prefix: the host says
+    /// which device.
+    life: Lifecycle,
     ticks: u64,
     force: Vec3,
     closed: bool,
@@ -497,7 +496,7 @@ impl std::fmt::Debug for OmniDevice {
         f.debug_struct("OmniDevice")
             .field("info", &self.info)
             .field("lib", &self.lib)
-            .field("status", &self.status)
+            .field("life", &self.life)
             .finish()
     }
 }
@@ -763,9 +762,7 @@ impl OmniDevice {
                 },
             },
             cfg: cfg.clone(),
-            status: DeviceStatus::Idle,
-            fault: None,
-            dt: 1e-3,
+            life: Lifecycle::new(crate::NAME),
             ticks: 0,
             force: Vec3::ZERO,
             closed: false,
@@ -828,14 +825,9 @@ impl OmniDevice {
 
     /// Latches the device faulted with `reason` and returns the error for it.
     fn fault(&mut self, reason: String) -> Error {
-        self.status = DeviceStatus::Faulted;
         self.force = Vec3::ZERO;
         self.shared.command.write([0.0; 3]);
-        self.fault = Some(reason.clone());
-        Error::Faulted {
-            device: self.info.id.clone(),
-            reason,
-        }
+        self.life.fault(&self.info.id, reason)
     }
 }
 
@@ -845,12 +837,8 @@ impl Device for OmniDevice {
     }
 
     fn start(&mut self, servo_rate_hz: f64) -> Result<()> {
-        if !(servo_rate_hz.is_finite() && servo_rate_hz > 0.0) {
-            return Err(Error::invalid("servo rate must be finite and > 0"));
-        }
-        self.dt = 1.0 / servo_rate_hz;
+        self.life.start(servo_rate_hz, ANY_RATE)?;
         self.force = Vec3::ZERO;
-        self.fault = None;
         let sh = &self.shared;
         sh.command.write([0.0; 3]);
         sh.armed.store(false, Ordering::Release);
@@ -875,7 +863,7 @@ impl Device for OmniDevice {
                     .into(),
             ));
         }
-        self.status = DeviceStatus::Running;
+        self.life.started();
         Ok(())
     }
 
@@ -884,7 +872,7 @@ impl Device for OmniDevice {
         let sh = &self.shared;
         sh.command.write([0.0; 3]);
         sh.run.store(false, Ordering::Release);
-        self.status = DeviceStatus::Idle;
+        self.life.stop();
         if !wait_until(Duration::from_millis(200), || {
             !sh.enabled.load(Ordering::Acquire)
         }) {
@@ -897,7 +885,7 @@ impl Device for OmniDevice {
     }
 
     fn status(&self) -> DeviceStatus {
-        self.status
+        self.life.status()
     }
 
     fn as_master(&mut self) -> Option<&mut dyn Master> {
@@ -907,30 +895,20 @@ impl Device for OmniDevice {
 
 impl Master for OmniDevice {
     fn exchange(&mut self, command: Option<&MasterCommand>) -> Result<MasterState> {
+        // Refused: zero force.
+        let command = self
+            .life
+            .check_exchange(&self.info.id, command)
+            .inspect_err(|_| {
+                self.force = Vec3::ZERO;
+                self.shared.command.write([0.0; 3]);
+            })?;
         let sh = &self.shared;
-        if let Some(c) = command
-            && let Err(e) = c.validate()
-        {
-            self.force = Vec3::ZERO;
-            sh.command.write([0.0; 3]);
-            return Err(e);
-        }
-        match self.status {
-            DeviceStatus::Running => {}
-            DeviceStatus::Idle => return Err(Error::NotStarted(self.info.id.clone())),
-            DeviceStatus::Faulted => {
-                sh.command.write([0.0; 3]);
-                return Err(Error::Faulted {
-                    device: self.info.id.clone(),
-                    reason: format!(
-                        "{}; stop and start the device again",
-                        self.fault.as_deref().unwrap_or("phantom-omni: latched")
-                    ),
-                });
-            }
-        }
         if let Some(m) = sh.fault_message() {
-            return Err(self.fault(format!("phantom-omni: {m}; forces are off")));
+            return Err(self.fault(format!(
+                "{}: {m}; forces are off; stop and start the device again",
+                crate::NAME
+            )));
         }
         if let Some(c) = command {
             self.force = clamp_norm(c.force, self.info.limits.max_force);
@@ -946,7 +924,7 @@ impl Master for OmniDevice {
             )));
         }
         let s = sh.state.read();
-        let t = self.ticks as f64 * self.dt;
+        let t = self.ticks as f64 * self.life.period();
         self.ticks += 1;
         Ok(MasterState {
             t,
