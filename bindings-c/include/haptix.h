@@ -79,6 +79,16 @@ struct haptix_device;
 // `haptix_tick.watchdog` bit: this tick started later than the watchdog bound (or after a stall).
 #define HAPTIX_WATCHDOG_LATE_TICK 16
 
+// `haptix_servo_realtime.fifo` and `.pinning`: not asked for (priority 0, or cpu -1).
+#define HAPTIX_REALTIME_NOT_ASKED 0
+
+// `haptix_servo_realtime.fifo` and `.pinning`: granted (SCHED_FIFO at `priority`; pinned to `cpu`).
+#define HAPTIX_REALTIME_GRANTED 1
+
+// `haptix_servo_realtime.fifo` and `.pinning`: asked for and refused by the system; the loop runs
+// anyway (normal scheduling, unpinned) and `haptix_servo_realtime_message` says why.
+#define HAPTIX_REALTIME_REFUSED 2
+
 // The ABI major version: a plugin of another major is refused.
 #define HAPTIX_ABI_VERSION_MAJOR 1
 
@@ -427,7 +437,9 @@ typedef struct haptix_servo_config {
   // `SCHED_FIFO` priority 1..=99 where permitted (root or `CAP_SYS_NICE`; normal scheduling where
   // not), or 0 for normal scheduling. Default 80.
   uint32_t realtime_priority;
-  // Pin the servo thread to this CPU where permitted, or -1 (default) for no pinning.
+  // Pin the servo thread to this CPU where permitted, or -1 (default) for no pinning. A CPU this
+  // process may not run on (absent, offline or outside its affinity mask) is
+  // `HAPTIX_STATUS_INVALID_ARGUMENT`.
   int32_t cpu;
   // Tick rate (Hz), in (0, 100000]. Default 1000.
   double rate_hz;
@@ -486,6 +498,21 @@ typedef struct haptix_servo_stats {
   // Time spent in the callback (s).
   struct haptix_summary compute;
 } haptix_servo_stats;
+
+// What real-time scheduling a servo loop's thread got (`haptix_servo_get_realtime`).
+typedef struct haptix_servo_realtime {
+  // Set by the caller to `sizeof(haptix_servo_realtime)` (a larger size is accepted); the library
+  // writes its own size back.
+  uint32_t struct_size;
+  // `HAPTIX_REALTIME_NOT_ASKED`, `_GRANTED` or `_REFUSED`, for SCHED_FIFO.
+  uint32_t fifo;
+  // The SCHED_FIFO priority asked for (granted when `fifo` is `HAPTIX_REALTIME_GRANTED`), or 0.
+  uint32_t priority;
+  // `HAPTIX_REALTIME_NOT_ASKED`, `_GRANTED` or `_REFUSED`, for pinning to `cpu`.
+  uint32_t pinning;
+  // The CPU asked for, or -1.
+  int32_t cpu;
+} haptix_servo_realtime;
 
 // An ABI version: major must match, minor may be older than the host's.
 typedef struct haptix_abi_version {
@@ -665,14 +692,23 @@ extern "C" {
 // `[any]` The library's version as a static string, `"MAJOR.MINOR.PATCH"`. Never NULL.
 const char *haptix_version(void);
 
-// `[any]` A static, NUL-terminated description of a status code. Never NULL; unknown codes give
-// "unknown status".
+// `[any]` A NUL-terminated description of a status code, from the one table of statuses that the
+// Rust API uses too (`haptix::error::STATUSES`). Never NULL. A known code's text is static;
+// an unknown code gives "unknown status N" (N in decimal) in a buffer of the calling thread that
+// stays valid until its next call with an unknown code.
 const char *haptix_status_describe(haptix_status status);
 
+// `[any]` The name of a status code's constant (`"HAPTIX_STATUS_NOT_FOUND"`), static and
+// NUL-terminated, from the same table as `haptix_status_describe`; "unknown status N" (as there) for
+// a code the ABI does not define. Never NULL.
+const char *haptix_status_name(haptix_status status);
+
 // `[any]` The message of the last failed call on this thread (every `haptix_*` function that
-// returns an error records one, naming what failed), with the `(buf, len, out_len)` convention of
-// `haptix_registry_plugin_name`; `""` when none failed yet. Errors of device calls are also kept on
-// the device (`haptix_device_last_error`), readable from another thread.
+// returns an error records one, naming what failed), under the string rule of the header (see
+// `haptix_registry_plugin_name`). When no call has failed on this thread the message is empty:
+// `HAPTIX_STATUS_OK`, `*out_len` = 0 and `buf` = `""` (when `len > 0`), also for
+// `haptix_last_error(NULL, 0, NULL)`. Errors of device calls are also kept on the device
+// (`haptix_device_last_error`), readable from another thread. Reading it never changes it.
 //
 // # Safety
 // `buf` is NULL or valid for `len` bytes of writes; `out_len` is NULL or valid for a write.
@@ -705,7 +741,8 @@ haptix_status haptix_udp_link_new(uint32_t role,
                                   const uint8_t *key,
                                   struct haptix_link **out);
 
-// `[main]` Reads a key file (64 hex digits) into `key` (32 bytes).
+// `[main]` Reads a key file (64 hex digits) into `key` (32 bytes). A missing or unreadable file is
+// `HAPTIX_STATUS_IO`; a file that is not 64 hex digits is `HAPTIX_STATUS_CONFIG`.
 //
 // # Safety
 // `path` is NULL or NUL-terminated; `key` is NULL or valid for 32 bytes of writes.
@@ -727,7 +764,9 @@ haptix_status haptix_link_local_address(const struct haptix_link *link,
                                         size_t len,
                                         size_t *out_len);
 
-// `[servo]` Sends a message at time `now` (s, this side's clock). Never blocks or allocates.
+// `[servo]` Sends a message at time `now` (s, this side's clock). Never blocks or allocates. A `now`
+// that is NaN or infinite gives `HAPTIX_STATUS_NOT_FINITE` and the message is not sent (nothing
+// counted, nothing delivered); `haptix_link_receive` refuses it the same way.
 //
 // # Safety
 // `link` is NULL or live and used by one thread at a time; `message` is NULL or valid for reads.
@@ -736,7 +775,9 @@ haptix_status haptix_link_send(struct haptix_link *link,
                                const struct haptix_message *message);
 
 // `[servo]` Moves the messages due by `now` into `buf` (at most `capacity`; more stay queued for the
-// next call) and their number into `*out_len`. Never blocks or allocates.
+// next call) and their number into `*out_len`. Never blocks or allocates. A `now` that is NaN or
+// infinite gives `HAPTIX_STATUS_NOT_FINITE`: nothing is taken from the link or the handle's queue,
+// and `*out_len` is untouched.
 //
 // # Safety
 // `link` is NULL or live and used by one thread at a time; `buf` valid for `capacity` writes;
@@ -776,8 +817,10 @@ haptix_status haptix_link_last_error(const struct haptix_link *link,
 // it any more.
 void haptix_device_free(struct haptix_host_device *device);
 
-// `[main]` What the device is. The caller sets `out->struct_size = sizeof(haptix_device_info)`; the
-// strings in `*out` belong to the device and stay valid until `haptix_device_free`.
+// `[main]` What the device is. The caller sets `out->struct_size = sizeof(haptix_device_info)`: a
+// larger size is accepted (the fields this library knows are written, the rest left alone, and
+// `struct_size` is set to this library's size), a smaller one is `HAPTIX_STATUS_INVALID_ARGUMENT`.
+// The strings in `*out` belong to the device and stay valid until `haptix_device_free`.
 //
 // # Safety
 // `device` is NULL or live; `out` is NULL or valid for reads and writes of `out->struct_size` bytes.
@@ -792,7 +835,9 @@ haptix_status haptix_device_status(struct haptix_host_device *device, uint32_t *
 
 // `[main]` Enables output for a servo loop at `servo_rate_hz` (the sim devices advance their
 // simulated time by `1 / servo_rate_hz` per exchange). Forces stay zero until the first command.
-// Starting a faulted device clears the fault.
+// Starting a faulted device clears the fault. A device that is running already gives
+// `HAPTIX_STATUS_INVALID_ARGUMENT` ("already running": stop it first to change the rate) and is
+// left running as it was; a rate that is not finite and > 0 gives `HAPTIX_STATUS_INVALID_ARGUMENT`.
 //
 // # Safety
 // `device` is NULL or live.
@@ -815,6 +860,17 @@ haptix_status haptix_device_last_error(const struct haptix_host_device *device,
                                        char *buf,
                                        size_t len,
                                        size_t *out_len);
+
+// `[main]` The device's extension table for the versioned id `id` (`"org.haptix.gravity/1"`, see
+// docs/writing-a-plugin.md, Extensions), to `*out`: a pointer to a table of functions defined by the
+// extension's documentation, owned by the plugin and valid until `haptix_device_free`. A device
+// without that extension gives `HAPTIX_STATUS_NOT_FOUND` (`*out` untouched).
+//
+// # Safety
+// `device` is NULL or live; `id` is NULL or NUL-terminated; `out` is NULL or valid for a write.
+haptix_status haptix_device_get_extension(struct haptix_host_device *device,
+                                          const char *id,
+                                          const void **out);
 
 // `[servo]` One tick of a master: applies `command` (NULL: keep the last command) and writes the
 // state read at the same instant to `*out`. `HAPTIX_STATUS_UNSUPPORTED` on a device without the master
@@ -862,8 +918,11 @@ haptix_status haptix_needle_config_default(struct haptix_needle_config *out);
 // computes: about 30 000 ticks per simulated 30 s) and writes the result to `*out`. Errors:
 // `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration (message in `haptix_last_error`).
 //
+// A `cfg->struct_size` larger than this library's struct is accepted (only the fields it knows are
+// read); a smaller one is `HAPTIX_STATUS_INVALID_ARGUMENT`.
+//
 // # Safety
-// `cfg` is NULL or valid for a read; `out` is NULL or valid for a write.
+// `cfg` is NULL or valid for reads of `cfg->struct_size` bytes; `out` is NULL or valid for a write.
 haptix_status haptix_needle_run(const struct haptix_needle_config *cfg,
                                 struct haptix_needle_result *out);
 
@@ -891,7 +950,8 @@ haptix_status haptix_recorder_stop_free(struct haptix_recorder *recorder,
 
 // `[main]` Reads a recording (`.csv` or `.mcap`) into `buf` (room for `capacity` records); the
 // number of records goes to `*out_len` also when the buffer is too small
-// (`HAPTIX_STATUS_BUFFER_TOO_SMALL`, nothing copied), so a call with `capacity` 0 asks for the size.
+// (`HAPTIX_STATUS_BUFFER_TOO_SMALL`, the first `capacity` records copied), so a call with
+// `capacity` 0 asks for the size. A missing or unreadable file is `HAPTIX_STATUS_IO`.
 //
 // # Safety
 // `path` is NULL or NUL-terminated; `buf` valid for `capacity` writes; `out_len` writable.
@@ -918,7 +978,11 @@ haptix_status haptix_registry_new(struct haptix_registry **out);
 void haptix_registry_free(struct haptix_registry *registry);
 
 // `[main]` Loads one plugin file (any file name) and adds it to the registry. A refused file gives
-// `HAPTIX_STATUS_PLUGIN_REFUSED` (or the loader's status) with the reason in `haptix_last_error`.
+// `HAPTIX_STATUS_PLUGIN_REFUSED` with the reason in `haptix_last_error`; a path that does not exist
+// (or cannot be read) is `HAPTIX_STATUS_IO`, as for every file the library reads. A file this
+// registry has already (loaded by this call or found by discovery, under any path to the same file)
+// is not loaded again: `HAPTIX_STATUS_OK` and the registry is unchanged (the same plugin, at the
+// same index, listed once; its `init` is not called again).
 //
 // # Safety
 // `registry` is NULL or live; `path` is NULL or a NUL-terminated string.
@@ -1051,12 +1115,15 @@ haptix_status haptix_servo_config_default(struct haptix_servo_config *out);
 //
 // `user` (may be NULL) is passed to every call; what it points to (typically the devices the
 // callback exchanges with) must stay valid until `haptix_servo_stop_free` returns, and must not be
-// used by other threads meanwhile. Errors: `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration,
-// `HAPTIX_STATUS_NULL_POINTER` for a NULL `cfg`, `callback` or `out`.
+// used by other threads meanwhile. Errors: `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration
+// (a `struct_size` smaller than this library's `haptix_servo_config`, a priority over 99, a rate out
+// of range, a CPU this process may not run on), `HAPTIX_STATUS_NULL_POINTER` for a NULL `cfg`,
+// `callback` or `out`. SCHED_FIFO or pinning refused by the system is not an error: the loop runs
+// without, and `haptix_servo_get_realtime` says so.
 //
 // # Safety
-// `cfg` is NULL or valid for a read; `callback` may be called with `user` on another thread; `out` is
-// NULL or valid for a write.
+// `cfg` is NULL or valid for reads of `cfg->struct_size` bytes; `callback` may be called with `user`
+// on another thread; `out` is NULL or valid for a write.
 haptix_status haptix_servo_new(const struct haptix_servo_config *cfg,
                                haptix_servo_tick_fn callback,
                                void *user,
@@ -1068,6 +1135,27 @@ haptix_status haptix_servo_new(const struct haptix_servo_config *cfg,
 // `servo` is NULL or live; `out` is NULL or valid for a write.
 haptix_status haptix_servo_get_stats(const struct haptix_servo *servo,
                                      struct haptix_servo_stats *out);
+
+// `[any]` What real-time scheduling the loop's thread got, decided before `haptix_servo_new`
+// returned: SCHED_FIFO granted, refused or not asked for, and the same for CPU pinning. Set
+// `out->struct_size` to `sizeof(haptix_servo_realtime)` first (a larger size is accepted, a smaller
+// one is `HAPTIX_STATUS_INVALID_ARGUMENT`); the library writes its own size back.
+//
+// # Safety
+// `servo` is NULL or live; `out` is NULL or valid for reads and writes of `out->struct_size` bytes.
+haptix_status haptix_servo_get_realtime(const struct haptix_servo *servo,
+                                        struct haptix_servo_realtime *out);
+
+// `[any]` The loop's real-time status in words, with the system's reason for a refusal
+// (`"normal scheduling (SCHED_FIFO refused: ...), pinned to CPU 0"`), under the string rule of
+// the header (see `haptix_registry_plugin_name`).
+//
+// # Safety
+// `servo` is NULL or live; `buf` is NULL or valid for `len` bytes; `out_len` is NULL or valid.
+haptix_status haptix_servo_realtime_message(const struct haptix_servo *servo,
+                                            char *buf,
+                                            size_t len,
+                                            size_t *out_len);
 
 // `[any]` 1 to `*out` once the loop has ended by itself (its callback returned `HAPTIX_TICK_STOP`),
 // else 0. The loop still needs `haptix_servo_stop_free`.

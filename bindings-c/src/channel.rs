@@ -6,7 +6,7 @@ use std::ffi::c_char;
 use haptix::ErrorKind;
 use haptix::channel::{DelayLine, DelayLineConfig, Inbox, Link, Message, UdpLink, UdpRole};
 
-use crate::ffi::{ErrorText, guard, guard_with, non_null, status_error, str_arg};
+use crate::ffi::{ErrorText, existing_file, guard, guard_with, non_null, status_error, str_arg};
 use crate::{haptix_status, haptix_vec3};
 
 /// Message kind: the master's kinematics (`t`, `position`, `velocity`).
@@ -310,7 +310,8 @@ pub unsafe extern "C" fn haptix_udp_link_new(
     })
 }
 
-/// `[main]` Reads a key file (64 hex digits) into `key` (32 bytes).
+/// `[main]` Reads a key file (64 hex digits) into `key` (32 bytes). A missing or unreadable file is
+/// `HAPTIX_STATUS_IO`; a file that is not 64 hex digits is `HAPTIX_STATUS_CONFIG`.
 ///
 /// # Safety
 /// `path` is NULL or NUL-terminated; `key` is NULL or valid for 32 bytes of writes.
@@ -320,6 +321,7 @@ pub unsafe extern "C" fn haptix_key_file_load(path: *const c_char, key: *mut u8)
         non_null(key, "key")?;
         // SAFETY: NUL-terminated by the contract.
         let p = unsafe { str_arg(path, "path") }?;
+        existing_file(p, "key file")?;
         let k = haptix::channel::load_key_file(p)?;
         // SAFETY: valid for 32 bytes by the contract.
         unsafe { std::ptr::copy_nonoverlapping(k.as_ptr(), key, k.len()) };
@@ -367,7 +369,18 @@ pub unsafe extern "C" fn haptix_link_local_address(
     })
 }
 
-/// `[servo]` Sends a message at time `now` (s, this side's clock). Never blocks or allocates.
+/// A `now` that is NaN or infinite: `HAPTIX_STATUS_NOT_FINITE`, before the link is touched.
+fn finite_now(now: f64) -> haptix::Result<()> {
+    if now.is_finite() {
+        Ok(())
+    } else {
+        Err(haptix::Error::NotFinite("`now`"))
+    }
+}
+
+/// `[servo]` Sends a message at time `now` (s, this side's clock). Never blocks or allocates. A `now`
+/// that is NaN or infinite gives `HAPTIX_STATUS_NOT_FINITE` and the message is not sent (nothing
+/// counted, nothing delivered); `haptix_link_receive` refuses it the same way.
 ///
 /// # Safety
 /// `link` is NULL or live and used by one thread at a time; `message` is NULL or valid for reads.
@@ -386,6 +399,7 @@ pub unsafe extern "C" fn haptix_link_send(
         "haptix_link_send",
         || {
             non_null(message, "message")?;
+            finite_now(now)?;
             // SAFETY: not NULL, valid for reads by the contract.
             let m = unsafe { *message }.to_rust()?;
             inner.send(now, &m)
@@ -395,7 +409,9 @@ pub unsafe extern "C" fn haptix_link_send(
 }
 
 /// `[servo]` Moves the messages due by `now` into `buf` (at most `capacity`; more stay queued for the
-/// next call) and their number into `*out_len`. Never blocks or allocates.
+/// next call) and their number into `*out_len`. Never blocks or allocates. A `now` that is NaN or
+/// infinite gives `HAPTIX_STATUS_NOT_FINITE`: nothing is taken from the link or the handle's queue,
+/// and `*out_len` is untouched.
 ///
 /// # Safety
 /// `link` is NULL or live and used by one thread at a time; `buf` valid for `capacity` writes;
@@ -423,6 +439,7 @@ pub unsafe extern "C" fn haptix_link_receive(
                     "`buf` was NULL with a non-zero `capacity`",
                 ));
             }
+            finite_now(now)?;
             // Messages the link delivered beyond the caller's room wait in the handle for the next
             // call: nothing is lost to a small buffer.
             let mut n = 0;

@@ -1,11 +1,11 @@
 //! Opened devices: `haptix_device_*` and the per-tick `haptix_{master,slave,cutaneous}_exchange`.
 
-use std::ffi::{CString, c_char};
+use std::ffi::{CString, c_char, c_void};
 
 use haptix::abi::struct_size;
 use haptix::{CutaneousCommand, Device, DeviceStatus, Error, MasterCommand, SlaveCommand};
 
-use crate::ffi::{ErrorText, copy_out, guard, guard_with, non_null, write_out};
+use crate::ffi::{ErrorText, copy_out, guard, guard_with, non_null, str_arg, write_out};
 use crate::{
     HAPTIX_DEVICE_FAULTED, HAPTIX_DEVICE_IDLE, HAPTIX_DEVICE_RUNNING, haptix_cutaneous_command,
     haptix_cutaneous_state, haptix_device_info, haptix_master_command, haptix_master_state,
@@ -81,8 +81,10 @@ pub unsafe extern "C" fn haptix_device_free(device: *mut haptix_host_device) {
     });
 }
 
-/// `[main]` What the device is. The caller sets `out->struct_size = sizeof(haptix_device_info)`; the
-/// strings in `*out` belong to the device and stay valid until `haptix_device_free`.
+/// `[main]` What the device is. The caller sets `out->struct_size = sizeof(haptix_device_info)`: a
+/// larger size is accepted (the fields this library knows are written, the rest left alone, and
+/// `struct_size` is set to this library's size), a smaller one is `HAPTIX_STATUS_INVALID_ARGUMENT`.
+/// The strings in `*out` belong to the device and stay valid until `haptix_device_free`.
 ///
 /// # Safety
 /// `device` is NULL or live; `out` is NULL or valid for reads and writes of `out->struct_size` bytes.
@@ -155,7 +157,9 @@ pub unsafe extern "C" fn haptix_device_status(
 
 /// `[main]` Enables output for a servo loop at `servo_rate_hz` (the sim devices advance their
 /// simulated time by `1 / servo_rate_hz` per exchange). Forces stay zero until the first command.
-/// Starting a faulted device clears the fault.
+/// Starting a faulted device clears the fault. A device that is running already gives
+/// `HAPTIX_STATUS_INVALID_ARGUMENT` ("already running": stop it first to change the rate) and is
+/// left running as it was; a rate that is not finite and > 0 gives `HAPTIX_STATUS_INVALID_ARGUMENT`.
 ///
 /// # Safety
 /// `device` is NULL or live.
@@ -164,8 +168,17 @@ pub unsafe extern "C" fn haptix_device_start(
     device: *mut haptix_host_device,
     servo_rate_hz: f64,
 ) -> haptix_status {
+    let body = |d: &mut dyn Device| -> haptix::Result<()> {
+        if d.status() == DeviceStatus::Running {
+            return Err(Error::invalid(format!(
+                "device {} is already running; stop it first to start it again",
+                d.info().id
+            )));
+        }
+        d.start(servo_rate_hz)
+    };
     // SAFETY: the caller's contract.
-    unsafe { with_device("haptix_device_start", device, |d| d.start(servo_rate_hz)) }
+    unsafe { with_device("haptix_device_start", device, body) }
 }
 
 /// `[main]` Zeroes output and puts the device in its safe state. A device that is not started
@@ -205,6 +218,34 @@ pub unsafe extern "C" fn haptix_device_last_error(
         // SAFETY: the caller's contract on the buffer.
         unsafe { copy_out(d.error.as_str(), buf, len, out_len) }
     })
+}
+
+/// `[main]` The device's extension table for the versioned id `id` (`"org.haptix.gravity/1"`, see
+/// docs/writing-a-plugin.md, Extensions), to `*out`: a pointer to a table of functions defined by the
+/// extension's documentation, owned by the plugin and valid until `haptix_device_free`. A device
+/// without that extension gives `HAPTIX_STATUS_NOT_FOUND` (`*out` untouched).
+///
+/// # Safety
+/// `device` is NULL or live; `id` is NULL or NUL-terminated; `out` is NULL or valid for a write.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn haptix_device_get_extension(
+    device: *mut haptix_host_device,
+    id: *const c_char,
+    out: *mut *const c_void,
+) -> haptix_status {
+    let body = |d: &mut dyn Device| -> haptix::Result<()> {
+        non_null(out, "out")?;
+        // SAFETY: NUL-terminated by the contract.
+        let id = unsafe { str_arg(id, "id") }?;
+        let ext = d.extension(id).ok_or_else(|| {
+            Error::NotFound(format!("device {} has no extension `{id}`", d.info().id))
+        })?;
+        // SAFETY: not NULL (checked), valid by the contract.
+        unsafe { write_out(out, ext.0) };
+        Ok(())
+    };
+    // SAFETY: the caller's contract.
+    unsafe { with_device("haptix_device_get_extension", device, body) }
 }
 
 fn no_role(d: &dyn Device, role: &str) -> Error {

@@ -11,7 +11,7 @@ use haptix::{Error, ErrorKind};
 use crate::{HAPTIX_STATUS_OK, HAPTIX_STATUS_PANIC, haptix_status};
 
 /// Longest last-error message kept (bytes); longer ones are cut at a character boundary.
-pub(crate) const ERROR_CAPACITY: usize = 512;
+pub(crate) const ERROR_CAPACITY: usize = 1024;
 
 /// A fixed-size message buffer, so recording an error never allocates (errors can happen on the
 /// servo thread).
@@ -160,9 +160,10 @@ pub(crate) unsafe fn opt_str_arg<'a>(p: *const c_char, name: &str) -> haptix::Re
     }
 }
 
-/// Copies `s` and a NUL into `buf` (`len` bytes) and its length (without NUL) into `*out_len` (when
-/// `out_len` is not NULL). When `buf` is too small (or NULL with `len` 0: a size query) nothing is
-/// copied, `*out_len` still gets the length, and the result is `HAPTIX_STATUS_BUFFER_TOO_SMALL`.
+/// Copies `s` out under the one string rule of the header (the snprintf rule, docs/c-api.md): with
+/// `len > 0`, `buf` always ends in a NUL after as much of `s` as fits (cut at a character boundary);
+/// `*out_len` (when `out_len` is not NULL) gets the full length without the NUL; a cut string gives
+/// `HAPTIX_STATUS_BUFFER_TOO_SMALL`. `buf` may be NULL only with `len == 0` (a length query).
 ///
 /// # Safety
 /// `buf` is NULL or valid for `len` bytes of writes; `out_len` is NULL or valid for a write.
@@ -172,30 +173,48 @@ pub(crate) unsafe fn copy_out(
     len: usize,
     out_len: *mut usize,
 ) -> haptix::Result<()> {
-    if buf.is_null() && len > 0 {
-        return Err(status_error(
+    // SAFETY: the caller's contract, forwarded.
+    match unsafe { haptix::plugin::export::copy_message(s.as_bytes(), buf, len, out_len) } {
+        crate::HAPTIX_STATUS_OK => Ok(()),
+        crate::HAPTIX_STATUS_NULL_POINTER => Err(status_error(
             ErrorKind::NullPointer,
             "`buf` was NULL with a non-zero `len`",
-        ));
-    }
-    if !out_len.is_null() {
-        // SAFETY: valid for a write by the caller's contract. The length is part of the answer even
-        // when the buffer is too small: it is how the caller learns the size to allocate.
-        unsafe { *out_len = s.len() };
-    }
-    if s.len() >= len {
-        return Err(status_error(
+        )),
+        _ => Err(status_error(
             ErrorKind::BufferTooSmall,
-            format!("{} bytes and a NUL do not fit in {len}", s.len()),
-        ));
+            format!(
+                "{} bytes and a NUL do not fit in {len}; cut to fit",
+                s.len()
+            ),
+        )),
     }
-    // SAFETY: `buf` is valid for `len` > `s.len()` bytes (checked), and cannot overlap `s`, which is
-    // owned by the library.
-    unsafe {
-        std::ptr::copy_nonoverlapping(s.as_ptr(), buf.cast::<u8>(), s.len());
-        *buf.add(s.len()) = 0;
+}
+
+/// Reads a struct that starts with `u32 struct_size` under the header's one size rule
+/// (docs/c-api.md): a larger size is accepted and only the fields this library knows are read; a
+/// smaller one is `HAPTIX_STATUS_INVALID_ARGUMENT`.
+///
+/// # Safety
+/// `p` is not NULL and valid for reads of its own `struct_size` bytes, which start with a `u32`.
+pub(crate) unsafe fn read_sized<T: Copy>(p: *const T, what: &str, fill: &str) -> haptix::Result<T> {
+    // SAFETY: every such struct starts with its `u32 struct_size`, readable by the contract.
+    let given = unsafe { p.cast::<u32>().read() };
+    let need = haptix::abi::struct_size::<T>();
+    if given < need {
+        return Err(Error::invalid(format!(
+            "{what}->struct_size is {given}, smaller than this library's {need}: {fill}"
+        )));
     }
-    Ok(())
+    // SAFETY: the caller's struct holds at least `need` bytes (checked), ours is its prefix.
+    Ok(unsafe { p.read() })
+}
+
+/// The one rule for a path a call must read (docs/c-api.md): a file that is missing or cannot be
+/// read is `HAPTIX_STATUS_IO`, with the file and the system's reason.
+pub(crate) fn existing_file(path: &str, what: &str) -> haptix::Result<()> {
+    std::fs::metadata(path)
+        .map(|_| ())
+        .map_err(|e| status_error(ErrorKind::Io, format!("{what} {path}: {e}")))
 }
 
 /// Writes `value` to `out` (checked for NULL before the body runs).
@@ -234,16 +253,18 @@ mod tests {
     }
 
     #[test]
-    fn copy_out_reports_the_length_and_refuses_a_small_buffer() {
+    fn copy_out_cuts_with_a_nul_and_reports_the_full_length() {
         let mut buf = [b'#' as c_char; 4];
         let mut n = 0usize;
         // SAFETY: buf is valid for 4 bytes, n for a write.
         let e = unsafe { copy_out("abcd", buf.as_mut_ptr(), 4, &mut n) }.unwrap_err();
         assert_eq!(e.kind(), ErrorKind::BufferTooSmall);
         assert_eq!(n, 4);
-        assert_eq!(buf[0], b'#' as c_char, "nothing written on failure");
+        assert_eq!(buf.map(|b| b as u8), *b"abc\0", "cut, NUL-terminated");
         // SAFETY: as above.
         unsafe { copy_out("abc", buf.as_mut_ptr(), 4, &mut n) }.unwrap();
         assert_eq!((n, buf[2], buf[3]), (3, b'c' as c_char, 0));
+        // SAFETY: a length query of the empty string.
+        unsafe { copy_out("", std::ptr::null_mut(), 0, std::ptr::null_mut()) }.unwrap();
     }
 }

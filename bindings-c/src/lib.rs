@@ -11,6 +11,7 @@
 
 use std::ffi::{CStr, c_char};
 
+#[cfg(test)]
 use haptix::ErrorKind;
 pub use haptix::abi::*;
 
@@ -52,43 +53,54 @@ pub extern "C" fn haptix_version() -> *const c_char {
     VERSION.as_ptr()
 }
 
-/// `[any]` A static, NUL-terminated description of a status code. Never NULL; unknown codes give
-/// "unknown status".
+thread_local! {
+    /// The text for an unknown code, per thread: "unknown status 4294967295" and a NUL fit.
+    static UNKNOWN: std::cell::RefCell<[u8; 32]> = const { std::cell::RefCell::new([0; 32]) };
+}
+
+/// "unknown status N" in this thread's buffer, valid until the next such call on the thread.
+fn unknown_status(status: haptix_status) -> *const c_char {
+    use std::io::Write as _;
+    UNKNOWN.with(|b| match b.try_borrow_mut() {
+        Ok(mut b) => {
+            *b = [0; 32];
+            // 15 + at most 10 digits + NUL fit in 32 bytes: the write cannot fail.
+            let _ = write!(&mut b[..31], "unknown status {status}");
+            b.as_ptr().cast()
+        }
+        Err(_) => c"unknown status".as_ptr(),
+    })
+}
+
+/// `[any]` A NUL-terminated description of a status code, from the one table of statuses that the
+/// Rust API uses too (`haptix::error::STATUSES`). Never NULL. A known code's text is static;
+/// an unknown code gives "unknown status N" (N in decimal) in a buffer of the calling thread that
+/// stays valid until its next call with an unknown code.
 #[unsafe(no_mangle)]
 pub extern "C" fn haptix_status_describe(status: haptix_status) -> *const c_char {
-    if status == HAPTIX_STATUS_OK {
-        return c"ok".as_ptr();
+    match haptix::error::status_info(status) {
+        Some(r) => r.description.as_ptr(),
+        None => unknown_status(status),
     }
-    let known = matches!(status, 7001..=7014 | 7099);
-    if !known {
-        return c"unknown status".as_ptr();
-    }
-    match ErrorKind::from_status(status) {
-        Some(ErrorKind::InvalidArgument) => c"invalid argument".as_ptr(),
-        Some(ErrorKind::NullPointer) => c"a required pointer was NULL".as_ptr(),
-        Some(ErrorKind::InvalidUtf8) => c"a string was not valid UTF-8".as_ptr(),
-        Some(ErrorKind::NotFinite) => c"a value was NaN or infinite and was not applied".as_ptr(),
-        Some(ErrorKind::NotFound) => c"not found".as_ptr(),
-        Some(ErrorKind::Unsupported) => c"not supported by this device".as_ptr(),
-        Some(ErrorKind::NotStarted) => c"the device is not started; forces are off".as_ptr(),
-        Some(ErrorKind::Faulted) => c"the device is faulted and outputs zero force".as_ptr(),
-        Some(ErrorKind::Device) => c"the device reported an error".as_ptr(),
-        Some(ErrorKind::BufferTooSmall) => c"the buffer is too small".as_ptr(),
-        Some(ErrorKind::PluginRefused) => c"the plugin was refused by the loader".as_ptr(),
-        Some(ErrorKind::Config) => c"the configuration was rejected".as_ptr(),
-        Some(ErrorKind::Io) => c"I/O error".as_ptr(),
-        Some(ErrorKind::Panic) => {
-            c"a panic was caught at the boundary; the device is faulted".as_ptr()
-        }
-        Some(ErrorKind::Timeout) => c"a timeout or watchdog expired".as_ptr(),
-        _ => c"unknown status".as_ptr(),
+}
+
+/// `[any]` The name of a status code's constant (`"HAPTIX_STATUS_NOT_FOUND"`), static and
+/// NUL-terminated, from the same table as `haptix_status_describe`; "unknown status N" (as there) for
+/// a code the ABI does not define. Never NULL.
+#[unsafe(no_mangle)]
+pub extern "C" fn haptix_status_name(status: haptix_status) -> *const c_char {
+    match haptix::error::status_info(status) {
+        Some(r) => r.name.as_ptr(),
+        None => unknown_status(status),
     }
 }
 
 /// `[any]` The message of the last failed call on this thread (every `haptix_*` function that
-/// returns an error records one, naming what failed), with the `(buf, len, out_len)` convention of
-/// `haptix_registry_plugin_name`; `""` when none failed yet. Errors of device calls are also kept on
-/// the device (`haptix_device_last_error`), readable from another thread.
+/// returns an error records one, naming what failed), under the string rule of the header (see
+/// `haptix_registry_plugin_name`). When no call has failed on this thread the message is empty:
+/// `HAPTIX_STATUS_OK`, `*out_len` = 0 and `buf` = `""` (when `len > 0`), also for
+/// `haptix_last_error(NULL, 0, NULL)`. Errors of device calls are also kept on the device
+/// (`haptix_device_last_error`), readable from another thread. Reading it never changes it.
 ///
 /// # Safety
 /// `buf` is NULL or valid for `len` bytes of writes; `out_len` is NULL or valid for a write.
@@ -114,17 +126,40 @@ pub unsafe extern "C" fn haptix_last_error(
 mod tests {
     use super::*;
 
+    fn text(p: *const c_char) -> String {
+        // SAFETY: the library's NUL-terminated strings.
+        unsafe { CStr::from_ptr(p) }.to_str().unwrap().to_owned()
+    }
+
     #[test]
-    fn describe_matches_the_rust_descriptions() {
-        for s in (7001..=7014).chain([7099]) {
-            let kind = ErrorKind::from_status(s).unwrap();
-            // SAFETY: static NUL-terminated strings.
-            let c = unsafe { CStr::from_ptr(haptix_status_describe(s)) };
-            assert_eq!(c.to_str().unwrap(), kind.describe(), "status {s}");
+    fn describe_and_name_come_from_the_one_table() {
+        for r in haptix::error::STATUSES {
+            assert_eq!(
+                text(haptix_status_describe(r.status)),
+                r.description.to_str().unwrap()
+            );
+            assert_eq!(text(haptix_status_name(r.status)), r.name.to_str().unwrap());
         }
-        // SAFETY: as above.
-        let unknown = unsafe { CStr::from_ptr(haptix_status_describe(12345)) };
-        assert_eq!(unknown.to_str().unwrap(), "unknown status");
+        for k in ErrorKind::ALL {
+            assert_eq!(text(haptix_status_describe(k.status())), k.describe());
+        }
+        assert_eq!(text(haptix_status_describe(0)), "ok");
+        assert_eq!(text(haptix_status_describe(12345)), "unknown status 12345");
+        assert_eq!(
+            text(haptix_status_name(u32::MAX)),
+            "unknown status 4294967295"
+        );
+    }
+
+    #[test]
+    fn last_error_with_nothing_failed_is_ok_and_empty() {
+        let mut n = 99usize;
+        // SAFETY: a length query with a valid `out_len`.
+        let s = unsafe { haptix_last_error(std::ptr::null_mut(), 0, &mut n) };
+        assert_eq!((s, n), (HAPTIX_STATUS_OK, 0));
+        // SAFETY: a length query with NULL everywhere.
+        let s = unsafe { haptix_last_error(std::ptr::null_mut(), 0, std::ptr::null_mut()) };
+        assert_eq!(s, HAPTIX_STATUS_OK);
     }
 
     #[test]

@@ -12,7 +12,7 @@ use haptix::render::passivity::{Feedback, Layer, TdpaConfig};
 use haptix_sim::needle_operator::NeedleSubject;
 use haptix_sim::needle_trial::{TrialSpec, run_trial};
 
-use crate::ffi::{guard, non_null, write_out};
+use crate::ffi::{guard, non_null, read_sized, write_out};
 use crate::haptix_status;
 
 /// Kinesthetic feedback only.
@@ -117,8 +117,11 @@ pub unsafe extern "C" fn haptix_needle_config_default(
 /// computes: about 30 000 ticks per simulated 30 s) and writes the result to `*out`. Errors:
 /// `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration (message in `haptix_last_error`).
 ///
+/// A `cfg->struct_size` larger than this library's struct is accepted (only the fields it knows are
+/// read); a smaller one is `HAPTIX_STATUS_INVALID_ARGUMENT`.
+///
 /// # Safety
-/// `cfg` is NULL or valid for a read; `out` is NULL or valid for a write.
+/// `cfg` is NULL or valid for reads of `cfg->struct_size` bytes; `out` is NULL or valid for a write.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn haptix_needle_run(
     cfg: *const haptix_needle_config,
@@ -127,8 +130,14 @@ pub unsafe extern "C" fn haptix_needle_run(
     guard("haptix_needle_run", || {
         non_null(cfg, "cfg")?;
         non_null(out, "out")?;
-        // SAFETY: not NULL (checked), valid for a read by the contract.
-        let cfg = unsafe { cfg.read() };
+        // SAFETY: not NULL (checked), valid for reads of its `struct_size` by the contract.
+        let cfg = unsafe {
+            read_sized(
+                cfg,
+                "cfg",
+                "fill the struct with haptix_needle_config_default",
+            )
+        }?;
         let r = run(&cfg)?;
         // SAFETY: not NULL (checked), valid by the contract.
         unsafe { write_out(out, r) };
@@ -137,13 +146,6 @@ pub unsafe extern "C" fn haptix_needle_run(
 }
 
 fn check(cfg: &haptix_needle_config) -> haptix::Result<(Feedback, Layer)> {
-    let need = struct_size::<haptix_needle_config>();
-    if cfg.struct_size != need {
-        return Err(Error::invalid(format!(
-            "cfg->struct_size is {}, expected {need}: fill the struct with haptix_needle_config_default",
-            cfg.struct_size
-        )));
-    }
     let feedback = match cfg.feedback {
         HAPTIX_FEEDBACK_K => Feedback::K,
         HAPTIX_FEEDBACK_C => Feedback::C,

@@ -6,7 +6,7 @@ use std::ffi::c_char;
 use haptix::ErrorKind;
 use haptix::record::{RecordProducer, Recorder, Side, TickRecord, create_sink, read_records};
 
-use crate::ffi::{guard, non_null, status_error, str_arg};
+use crate::ffi::{existing_file, guard, non_null, status_error, str_arg};
 use crate::{haptix_status, haptix_vec3};
 
 /// `haptix_tick_record.side`: the master side.
@@ -201,7 +201,8 @@ pub unsafe extern "C" fn haptix_recorder_stop_free(
 
 /// `[main]` Reads a recording (`.csv` or `.mcap`) into `buf` (room for `capacity` records); the
 /// number of records goes to `*out_len` also when the buffer is too small
-/// (`HAPTIX_STATUS_BUFFER_TOO_SMALL`, nothing copied), so a call with `capacity` 0 asks for the size.
+/// (`HAPTIX_STATUS_BUFFER_TOO_SMALL`, the first `capacity` records copied), so a call with
+/// `capacity` 0 asks for the size. A missing or unreadable file is `HAPTIX_STATUS_IO`.
 ///
 /// # Safety
 /// `path` is NULL or NUL-terminated; `buf` valid for `capacity` writes; `out_len` writable.
@@ -222,18 +223,19 @@ pub unsafe extern "C" fn haptix_record_read(
         }
         // SAFETY: NUL-terminated by the contract.
         let p = unsafe { str_arg(path, "path") }?;
+        existing_file(p, "recording")?;
         let records = read_records(p)?;
         // SAFETY: writable by the contract; the count is the answer to a size query.
         unsafe { *out_len = records.len() };
+        for (i, r) in records.iter().take(capacity).enumerate() {
+            // SAFETY: `i < capacity`, `buf` valid for `capacity` writes.
+            unsafe { *buf.add(i) = haptix_tick_record::from_rust(r) };
+        }
         if records.len() > capacity {
             return Err(status_error(
                 ErrorKind::BufferTooSmall,
                 format!("{} records do not fit in {capacity}", records.len()),
             ));
-        }
-        for (i, r) in records.iter().enumerate() {
-            // SAFETY: `i < records.len() <= capacity`, `buf` valid for `capacity` writes.
-            unsafe { *buf.add(i) = haptix_tick_record::from_rust(r) };
         }
         Ok(())
     })

@@ -6,7 +6,9 @@ use haptix::plugin::{DeviceDescriptor, PluginSource, Registry};
 use haptix::{Error, ErrorKind};
 
 use crate::device::haptix_host_device;
-use crate::ffi::{copy_out, guard, non_null, opt_str_arg, status_error, str_arg, write_out};
+use crate::ffi::{
+    copy_out, existing_file, guard, non_null, opt_str_arg, status_error, str_arg, write_out,
+};
 use crate::haptix_status;
 
 /// The plugins haptix knows: the built-in sim plugin and the plugin files found by discovery (or
@@ -100,7 +102,11 @@ fn device_at(
 }
 
 /// `[main]` Loads one plugin file (any file name) and adds it to the registry. A refused file gives
-/// `HAPTIX_STATUS_PLUGIN_REFUSED` (or the loader's status) with the reason in `haptix_last_error`.
+/// `HAPTIX_STATUS_PLUGIN_REFUSED` with the reason in `haptix_last_error`; a path that does not exist
+/// (or cannot be read) is `HAPTIX_STATUS_IO`, as for every file the library reads. A file this
+/// registry has already (loaded by this call or found by discovery, under any path to the same file)
+/// is not loaded again: `HAPTIX_STATUS_OK` and the registry is unchanged (the same plugin, at the
+/// same index, listed once; its `init` is not called again).
 ///
 /// # Safety
 /// `registry` is NULL or live; `path` is NULL or a NUL-terminated string.
@@ -114,6 +120,17 @@ pub unsafe extern "C" fn haptix_registry_load_file(
         let path = unsafe { str_arg(path, "path") }?;
         // SAFETY: the caller's contract.
         let reg = unsafe { reg_mut(registry) }?;
+        existing_file(path, "plugin file")?;
+        if let Ok(key) = std::fs::canonicalize(path) {
+            let same = |f: &std::path::PathBuf| f.canonicalize().is_ok_and(|c| c == key);
+            let found = reg.plugins().iter().position(|p| match &p.source {
+                PluginSource::File(f) => same(f),
+                PluginSource::BuiltIn => false,
+            });
+            if found.is_some() {
+                return Ok(());
+            }
+        }
         reg.load_file(path).map(|_| ())
     })
 }

@@ -5,12 +5,12 @@ use std::time::Duration;
 
 use haptix::abi::struct_size;
 use haptix::servo::{
-    LoopStats, Realtime, ServoConfig, ServoHandle, ServoLoop, ServoTask, Summary, Tick,
-    TickControl, simulate,
+    LoopStats, Realtime, RealtimeStatus, ServoConfig, ServoHandle, ServoLoop, ServoTask, Summary,
+    Tick, TickControl, simulate,
 };
 use haptix::{Error, ErrorKind};
 
-use crate::ffi::{guard, non_null, status_error, write_out};
+use crate::ffi::{copy_out, guard, non_null, read_sized, status_error, write_out};
 use crate::haptix_status;
 
 /// The callback asks for another tick.
@@ -19,6 +19,31 @@ pub const HAPTIX_TICK_CONTINUE: u32 = 0;
 pub const HAPTIX_TICK_STOP: u32 = 1;
 /// `haptix_tick.watchdog` bit: this tick started later than the watchdog bound (or after a stall).
 pub const HAPTIX_WATCHDOG_LATE_TICK: u32 = 16;
+
+/// `haptix_servo_realtime.fifo` and `.pinning`: not asked for (priority 0, or cpu -1).
+pub const HAPTIX_REALTIME_NOT_ASKED: u32 = 0;
+/// `haptix_servo_realtime.fifo` and `.pinning`: granted (SCHED_FIFO at `priority`; pinned to `cpu`).
+pub const HAPTIX_REALTIME_GRANTED: u32 = 1;
+/// `haptix_servo_realtime.fifo` and `.pinning`: asked for and refused by the system; the loop runs
+/// anyway (normal scheduling, unpinned) and `haptix_servo_realtime_message` says why.
+pub const HAPTIX_REALTIME_REFUSED: u32 = 2;
+
+/// What real-time scheduling a servo loop's thread got (`haptix_servo_get_realtime`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct haptix_servo_realtime {
+    /// Set by the caller to `sizeof(haptix_servo_realtime)` (a larger size is accepted); the library
+    /// writes its own size back.
+    pub struct_size: u32,
+    /// `HAPTIX_REALTIME_NOT_ASKED`, `_GRANTED` or `_REFUSED`, for SCHED_FIFO.
+    pub fifo: u32,
+    /// The SCHED_FIFO priority asked for (granted when `fifo` is `HAPTIX_REALTIME_GRANTED`), or 0.
+    pub priority: u32,
+    /// `HAPTIX_REALTIME_NOT_ASKED`, `_GRANTED` or `_REFUSED`, for pinning to `cpu`.
+    pub pinning: u32,
+    /// The CPU asked for, or -1.
+    pub cpu: i32,
+}
 
 /// How a servo loop runs. Fill it with `haptix_servo_config_default`, then change fields.
 #[repr(C)]
@@ -29,7 +54,9 @@ pub struct haptix_servo_config {
     /// `SCHED_FIFO` priority 1..=99 where permitted (root or `CAP_SYS_NICE`; normal scheduling where
     /// not), or 0 for normal scheduling. Default 80.
     pub realtime_priority: u32,
-    /// Pin the servo thread to this CPU where permitted, or -1 (default) for no pinning.
+    /// Pin the servo thread to this CPU where permitted, or -1 (default) for no pinning. A CPU this
+    /// process may not run on (absent, offline or outside its affinity mask) is
+    /// `HAPTIX_STATUS_INVALID_ARGUMENT`.
     pub cpu: i32,
     /// Tick rate (Hz), in (0, 100000]. Default 1000.
     pub rate_hz: f64,
@@ -101,6 +128,9 @@ pub type haptix_servo_tick_fn =
 #[derive(Debug)]
 pub struct haptix_servo {
     handle: Option<ServoHandle<CTask>>,
+    /// What was asked for, to report it beside what was granted.
+    priority: u32,
+    cpu: i32,
 }
 
 struct CTask {
@@ -181,13 +211,6 @@ pub unsafe extern "C" fn haptix_servo_config_default(
 }
 
 fn to_rust(c: &haptix_servo_config) -> haptix::Result<ServoConfig> {
-    let need = struct_size::<haptix_servo_config>();
-    if c.struct_size != need {
-        return Err(Error::invalid(format!(
-            "cfg->struct_size is {}, expected {need}: fill the struct with haptix_servo_config_default",
-            c.struct_size
-        )));
-    }
     let realtime = match c.realtime_priority {
         0 => Realtime::Off,
         p @ 1..=99 => Realtime::Fifo(p as u8),
@@ -199,7 +222,7 @@ fn to_rust(c: &haptix_servo_config) -> haptix::Result<ServoConfig> {
     };
     let cpu = match c.cpu {
         -1 => None,
-        n if n >= 0 => Some(n as usize),
+        n if n >= 0 => Some(cpu_of_this_process(n as usize)?),
         n => return Err(Error::invalid(format!("cpu must be -1 or >= 0, got {n}"))),
     };
     let watchdog_late = if c.watchdog_late == 0.0 {
@@ -217,6 +240,24 @@ fn to_rust(c: &haptix_servo_config) -> haptix::Result<ServoConfig> {
     })
 }
 
+/// `cpu` when this process may run on it (the CPUs the servo loop can pin to), else an error listing
+/// the ones it may.
+fn cpu_of_this_process(cpu: usize) -> haptix::Result<usize> {
+    let ids: Vec<usize> = core_affinity::get_core_ids()
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| c.id)
+        .collect();
+    if ids.contains(&cpu) {
+        return Ok(cpu);
+    }
+    let list: Vec<String> = ids.iter().map(usize::to_string).collect();
+    Err(Error::invalid(format!(
+        "cpu {cpu} does not exist or this process may not run on it (it may run on CPUs {})",
+        list.join(", ")
+    )))
+}
+
 fn callback_of(
     cb: haptix_servo_tick_fn,
 ) -> haptix::Result<unsafe extern "C" fn(*mut c_void, *const haptix_tick) -> u32> {
@@ -229,12 +270,15 @@ fn callback_of(
 ///
 /// `user` (may be NULL) is passed to every call; what it points to (typically the devices the
 /// callback exchanges with) must stay valid until `haptix_servo_stop_free` returns, and must not be
-/// used by other threads meanwhile. Errors: `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration,
-/// `HAPTIX_STATUS_NULL_POINTER` for a NULL `cfg`, `callback` or `out`.
+/// used by other threads meanwhile. Errors: `HAPTIX_STATUS_INVALID_ARGUMENT` for a bad configuration
+/// (a `struct_size` smaller than this library's `haptix_servo_config`, a priority over 99, a rate out
+/// of range, a CPU this process may not run on), `HAPTIX_STATUS_NULL_POINTER` for a NULL `cfg`,
+/// `callback` or `out`. SCHED_FIFO or pinning refused by the system is not an error: the loop runs
+/// without, and `haptix_servo_get_realtime` says so.
 ///
 /// # Safety
-/// `cfg` is NULL or valid for a read; `callback` may be called with `user` on another thread; `out` is
-/// NULL or valid for a write.
+/// `cfg` is NULL or valid for reads of `cfg->struct_size` bytes; `callback` may be called with `user`
+/// on another thread; `out` is NULL or valid for a write.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn haptix_servo_new(
     cfg: *const haptix_servo_config,
@@ -246,11 +290,20 @@ pub unsafe extern "C" fn haptix_servo_new(
         non_null(cfg, "cfg")?;
         non_null(out, "out")?;
         let callback = callback_of(callback)?;
-        // SAFETY: not NULL (checked), valid for a read by the contract.
-        let config = to_rust(unsafe { &*cfg })?;
+        // SAFETY: not NULL (checked), valid for reads of its `struct_size` by the contract.
+        let c = unsafe {
+            read_sized(
+                cfg,
+                "cfg",
+                "fill the struct with haptix_servo_config_default",
+            )
+        }?;
+        let config = to_rust(&c)?;
         let handle = ServoLoop::spawn(config, CTask { callback, user })?;
         let servo = Box::into_raw(Box::new(haptix_servo {
             handle: Some(handle),
+            priority: c.realtime_priority,
+            cpu: c.cpu,
         }));
         // SAFETY: not NULL (checked), valid by the contract.
         unsafe { write_out(out, servo) };
@@ -276,6 +329,84 @@ pub unsafe extern "C" fn haptix_servo_get_stats(
         // SAFETY: not NULL (checked), valid by the contract.
         unsafe { write_out(out, stats_of(h.stats())) };
         Ok(())
+    })
+}
+
+fn state_of<T>(r: &Option<Result<T, String>>) -> u32 {
+    match r {
+        None => HAPTIX_REALTIME_NOT_ASKED,
+        Some(Ok(_)) => HAPTIX_REALTIME_GRANTED,
+        Some(Err(_)) => HAPTIX_REALTIME_REFUSED,
+    }
+}
+
+/// # Safety
+/// `servo` is NULL or live.
+unsafe fn realtime_of<'a>(
+    servo: *const haptix_servo,
+) -> haptix::Result<(&'a haptix_servo, &'a RealtimeStatus)> {
+    non_null(servo, "servo")?;
+    // SAFETY: not NULL (checked); live by the contract.
+    let s = unsafe { &*servo };
+    let h = s.handle.as_ref().expect("present until freed");
+    Ok((s, h.realtime()))
+}
+
+/// `[any]` What real-time scheduling the loop's thread got, decided before `haptix_servo_new`
+/// returned: SCHED_FIFO granted, refused or not asked for, and the same for CPU pinning. Set
+/// `out->struct_size` to `sizeof(haptix_servo_realtime)` first (a larger size is accepted, a smaller
+/// one is `HAPTIX_STATUS_INVALID_ARGUMENT`); the library writes its own size back.
+///
+/// # Safety
+/// `servo` is NULL or live; `out` is NULL or valid for reads and writes of `out->struct_size` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn haptix_servo_get_realtime(
+    servo: *const haptix_servo,
+    out: *mut haptix_servo_realtime,
+) -> haptix_status {
+    guard("haptix_servo_get_realtime", || {
+        non_null(out, "out")?;
+        // SAFETY: the caller's contract.
+        let (s, rt) = unsafe { realtime_of(servo) }?;
+        // SAFETY: not NULL; valid for its own `struct_size` by the contract.
+        unsafe {
+            read_sized(
+                out.cast_const(),
+                "out",
+                "set it to sizeof(haptix_servo_realtime)",
+            )
+        }?;
+        let r = haptix_servo_realtime {
+            struct_size: struct_size::<haptix_servo_realtime>(),
+            fifo: state_of(&rt.fifo),
+            priority: s.priority,
+            pinning: state_of(&rt.pinned),
+            cpu: s.cpu,
+        };
+        // SAFETY: valid for at least our size (checked).
+        unsafe { write_out(out, r) };
+        Ok(())
+    })
+}
+
+/// `[any]` The loop's real-time status in words, with the system's reason for a refusal
+/// (`"normal scheduling (SCHED_FIFO refused: ...), pinned to CPU 0"`), under the string rule of
+/// the header (see `haptix_registry_plugin_name`).
+///
+/// # Safety
+/// `servo` is NULL or live; `buf` is NULL or valid for `len` bytes; `out_len` is NULL or valid.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn haptix_servo_realtime_message(
+    servo: *const haptix_servo,
+    buf: *mut std::ffi::c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> haptix_status {
+    guard("haptix_servo_realtime_message", || {
+        // SAFETY: the caller's contract.
+        let (_, rt) = unsafe { realtime_of(servo) }?;
+        // SAFETY: the caller's contract on the buffer.
+        unsafe { copy_out(&rt.to_string(), buf, len, out_len) }
     })
 }
 

@@ -119,3 +119,31 @@ fn every_function_has_a_thread_tag() {
     }
     assert!(n > 30, "found only {n} functions");
 }
+
+/// The header's `HAPTIX_STATUS_*` constants and the one Rust table of statuses agree, name and value,
+/// both ways: `haptix_status_describe` and `haptix_status_name` cannot miss a code of the header.
+#[test]
+fn every_status_of_the_header_is_in_the_status_table() {
+    let header =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("include/haptix.h"))
+            .unwrap();
+    let mut in_header = Vec::new();
+    for line in header.lines() {
+        let mut w = line.split_whitespace();
+        if w.next() == Some("#define")
+            && let (Some(name), Some(v)) = (w.next(), w.next())
+            && name.starts_with("HAPTIX_STATUS_")
+        {
+            in_header.push((name.to_owned(), v.parse::<u32>().expect("a number")));
+        }
+    }
+    let table: Vec<(String, u32)> = haptix::error::STATUSES
+        .iter()
+        .map(|r| (r.name.to_str().unwrap().to_owned(), r.status))
+        .collect();
+    in_header.sort_by_key(|(_, v)| *v);
+    let mut sorted = table.clone();
+    sorted.sort_by_key(|(_, v)| *v);
+    assert_eq!(in_header, sorted);
+    assert_eq!(in_header.len(), 16);
+}

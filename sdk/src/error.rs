@@ -47,59 +47,182 @@ pub enum ErrorKind {
     Timeout,
 }
 
+/// One row of [`STATUSES`]: a status code, its kind, its C name and its description.
+#[derive(Debug, Clone, Copy)]
+pub struct StatusInfo {
+    /// The ABI code.
+    pub status: abi::haptix_status,
+    /// The kind it stands for (`None` for `HAPTIX_STATUS_OK`).
+    pub kind: Option<ErrorKind>,
+    /// The C name of the constant (`"HAPTIX_STATUS_INVALID_ARGUMENT"`).
+    pub name: &'static std::ffi::CStr,
+    /// The fixed description (`haptix_status_describe`).
+    pub description: &'static std::ffi::CStr,
+}
+
+const fn row(
+    status: abi::haptix_status,
+    kind: Option<ErrorKind>,
+    name: &'static std::ffi::CStr,
+    description: &'static std::ffi::CStr,
+) -> StatusInfo {
+    StatusInfo {
+        status,
+        kind,
+        name,
+        description,
+    }
+}
+
+/// Every status of the ABI, the one table that [`ErrorKind::status`], [`ErrorKind::describe`],
+/// [`ErrorKind::is_abi_status`] and the C library's `haptix_status_describe` and `haptix_status_name`
+/// read.
+pub const STATUSES: [StatusInfo; 16] = [
+    row(abi::HAPTIX_STATUS_OK, None, c"HAPTIX_STATUS_OK", c"ok"),
+    row(
+        abi::HAPTIX_STATUS_INVALID_ARGUMENT,
+        Some(ErrorKind::InvalidArgument),
+        c"HAPTIX_STATUS_INVALID_ARGUMENT",
+        c"invalid argument",
+    ),
+    row(
+        abi::HAPTIX_STATUS_NULL_POINTER,
+        Some(ErrorKind::NullPointer),
+        c"HAPTIX_STATUS_NULL_POINTER",
+        c"a required pointer was NULL",
+    ),
+    row(
+        abi::HAPTIX_STATUS_INVALID_UTF8,
+        Some(ErrorKind::InvalidUtf8),
+        c"HAPTIX_STATUS_INVALID_UTF8",
+        c"a string was not valid UTF-8",
+    ),
+    row(
+        abi::HAPTIX_STATUS_NOT_FINITE,
+        Some(ErrorKind::NotFinite),
+        c"HAPTIX_STATUS_NOT_FINITE",
+        c"a value was NaN or infinite and was not applied",
+    ),
+    row(
+        abi::HAPTIX_STATUS_NOT_FOUND,
+        Some(ErrorKind::NotFound),
+        c"HAPTIX_STATUS_NOT_FOUND",
+        c"not found",
+    ),
+    row(
+        abi::HAPTIX_STATUS_UNSUPPORTED,
+        Some(ErrorKind::Unsupported),
+        c"HAPTIX_STATUS_UNSUPPORTED",
+        c"not supported by this device",
+    ),
+    row(
+        abi::HAPTIX_STATUS_NOT_STARTED,
+        Some(ErrorKind::NotStarted),
+        c"HAPTIX_STATUS_NOT_STARTED",
+        c"the device is not started; forces are off",
+    ),
+    row(
+        abi::HAPTIX_STATUS_FAULTED,
+        Some(ErrorKind::Faulted),
+        c"HAPTIX_STATUS_FAULTED",
+        c"the device is faulted and outputs zero force",
+    ),
+    row(
+        abi::HAPTIX_STATUS_DEVICE_ERROR,
+        Some(ErrorKind::Device),
+        c"HAPTIX_STATUS_DEVICE_ERROR",
+        c"the device reported an error",
+    ),
+    row(
+        abi::HAPTIX_STATUS_BUFFER_TOO_SMALL,
+        Some(ErrorKind::BufferTooSmall),
+        c"HAPTIX_STATUS_BUFFER_TOO_SMALL",
+        c"the buffer is too small",
+    ),
+    row(
+        abi::HAPTIX_STATUS_PLUGIN_REFUSED,
+        Some(ErrorKind::PluginRefused),
+        c"HAPTIX_STATUS_PLUGIN_REFUSED",
+        c"the plugin was refused by the loader",
+    ),
+    row(
+        abi::HAPTIX_STATUS_CONFIG,
+        Some(ErrorKind::Config),
+        c"HAPTIX_STATUS_CONFIG",
+        c"the configuration was rejected",
+    ),
+    row(
+        abi::HAPTIX_STATUS_IO,
+        Some(ErrorKind::Io),
+        c"HAPTIX_STATUS_IO",
+        c"I/O error",
+    ),
+    row(
+        abi::HAPTIX_STATUS_PANIC,
+        Some(ErrorKind::Panic),
+        c"HAPTIX_STATUS_PANIC",
+        c"a panic was caught at the boundary; the device is faulted",
+    ),
+    row(
+        abi::HAPTIX_STATUS_TIMEOUT,
+        Some(ErrorKind::Timeout),
+        c"HAPTIX_STATUS_TIMEOUT",
+        c"a timeout or watchdog expired",
+    ),
+];
+
+/// The row of [`STATUSES`] for `status`, or `None` for a code the ABI does not define.
+pub fn status_info(status: abi::haptix_status) -> Option<&'static StatusInfo> {
+    STATUSES.iter().find(|r| r.status == status)
+}
+
 impl ErrorKind {
+    /// Every kind, in the order of [`STATUSES`].
+    /// cbindgen:ignore
+    pub const ALL: [ErrorKind; 15] = [
+        ErrorKind::InvalidArgument,
+        ErrorKind::NullPointer,
+        ErrorKind::InvalidUtf8,
+        ErrorKind::NotFinite,
+        ErrorKind::NotFound,
+        ErrorKind::Unsupported,
+        ErrorKind::NotStarted,
+        ErrorKind::Faulted,
+        ErrorKind::Device,
+        ErrorKind::BufferTooSmall,
+        ErrorKind::PluginRefused,
+        ErrorKind::Config,
+        ErrorKind::Io,
+        ErrorKind::Panic,
+        ErrorKind::Timeout,
+    ];
+
+    fn info(self) -> &'static StatusInfo {
+        // Every kind has its row (tested): the fallback is never taken.
+        STATUSES
+            .iter()
+            .find(|r| r.kind == Some(self))
+            .unwrap_or(&STATUSES[9])
+    }
+
     /// The ABI status code of this kind.
     pub fn status(self) -> abi::haptix_status {
-        match self {
-            ErrorKind::InvalidArgument => abi::HAPTIX_STATUS_INVALID_ARGUMENT,
-            ErrorKind::NullPointer => abi::HAPTIX_STATUS_NULL_POINTER,
-            ErrorKind::InvalidUtf8 => abi::HAPTIX_STATUS_INVALID_UTF8,
-            ErrorKind::NotFinite => abi::HAPTIX_STATUS_NOT_FINITE,
-            ErrorKind::NotFound => abi::HAPTIX_STATUS_NOT_FOUND,
-            ErrorKind::Unsupported => abi::HAPTIX_STATUS_UNSUPPORTED,
-            ErrorKind::NotStarted => abi::HAPTIX_STATUS_NOT_STARTED,
-            ErrorKind::Faulted => abi::HAPTIX_STATUS_FAULTED,
-            ErrorKind::Device => abi::HAPTIX_STATUS_DEVICE_ERROR,
-            ErrorKind::BufferTooSmall => abi::HAPTIX_STATUS_BUFFER_TOO_SMALL,
-            ErrorKind::PluginRefused => abi::HAPTIX_STATUS_PLUGIN_REFUSED,
-            ErrorKind::Config => abi::HAPTIX_STATUS_CONFIG,
-            ErrorKind::Io => abi::HAPTIX_STATUS_IO,
-            ErrorKind::Panic => abi::HAPTIX_STATUS_PANIC,
-            ErrorKind::Timeout => abi::HAPTIX_STATUS_TIMEOUT,
-        }
+        self.info().status
     }
 
     /// The kind of an ABI status code; `None` for `HAPTIX_STATUS_OK`. Unknown codes (from a newer
     /// plugin) read as [`ErrorKind::Device`], never as a panic.
     pub fn from_status(status: abi::haptix_status) -> Option<ErrorKind> {
-        Some(match status {
-            abi::HAPTIX_STATUS_OK => return None,
-            abi::HAPTIX_STATUS_INVALID_ARGUMENT => ErrorKind::InvalidArgument,
-            abi::HAPTIX_STATUS_NULL_POINTER => ErrorKind::NullPointer,
-            abi::HAPTIX_STATUS_INVALID_UTF8 => ErrorKind::InvalidUtf8,
-            abi::HAPTIX_STATUS_NOT_FINITE => ErrorKind::NotFinite,
-            abi::HAPTIX_STATUS_NOT_FOUND => ErrorKind::NotFound,
-            abi::HAPTIX_STATUS_UNSUPPORTED => ErrorKind::Unsupported,
-            abi::HAPTIX_STATUS_NOT_STARTED => ErrorKind::NotStarted,
-            abi::HAPTIX_STATUS_FAULTED => ErrorKind::Faulted,
-            abi::HAPTIX_STATUS_BUFFER_TOO_SMALL => ErrorKind::BufferTooSmall,
-            abi::HAPTIX_STATUS_PLUGIN_REFUSED => ErrorKind::PluginRefused,
-            abi::HAPTIX_STATUS_CONFIG => ErrorKind::Config,
-            abi::HAPTIX_STATUS_IO => ErrorKind::Io,
-            abi::HAPTIX_STATUS_PANIC => ErrorKind::Panic,
-            abi::HAPTIX_STATUS_TIMEOUT => ErrorKind::Timeout,
-            _ => ErrorKind::Device,
-        })
+        match status_info(status) {
+            Some(r) => r.kind,
+            None => Some(ErrorKind::Device),
+        }
     }
 
     /// Whether `status` is one of the ABI's codes (`HAPTIX_STATUS_OK` or a `HAPTIX_STATUS_*` error).
     /// A plugin that returns any other value is broken: the host latches its device faulted.
     pub fn is_abi_status(status: abi::haptix_status) -> bool {
-        matches!(
-            status,
-            abi::HAPTIX_STATUS_OK | abi::HAPTIX_STATUS_INVALID_ARGUMENT
-                ..=abi::HAPTIX_STATUS_TIMEOUT | abi::HAPTIX_STATUS_PANIC
-        )
+        status_info(status).is_some()
     }
 
     /// `message` without a leading `"<description>: "` of this kind: the message of an error that
@@ -122,23 +245,7 @@ impl ErrorKind {
 
     /// A short fixed description, the text of `haptix_status_describe`.
     pub fn describe(self) -> &'static str {
-        match self {
-            ErrorKind::InvalidArgument => "invalid argument",
-            ErrorKind::NullPointer => "a required pointer was NULL",
-            ErrorKind::InvalidUtf8 => "a string was not valid UTF-8",
-            ErrorKind::NotFinite => "a value was NaN or infinite and was not applied",
-            ErrorKind::NotFound => "not found",
-            ErrorKind::Unsupported => "not supported by this device",
-            ErrorKind::NotStarted => "the device is not started; forces are off",
-            ErrorKind::Faulted => "the device is faulted and outputs zero force",
-            ErrorKind::Device => "the device reported an error",
-            ErrorKind::BufferTooSmall => "the buffer is too small",
-            ErrorKind::PluginRefused => "the plugin was refused by the loader",
-            ErrorKind::Config => "the configuration was rejected",
-            ErrorKind::Io => "I/O error",
-            ErrorKind::Panic => "a panic was caught at the boundary; the device is faulted",
-            ErrorKind::Timeout => "a timeout or watchdog expired",
-        }
+        self.info().description.to_str().unwrap_or("")
     }
 }
 
@@ -249,23 +356,7 @@ mod tests {
 
     #[test]
     fn status_round_trips_for_every_kind() {
-        let kinds = [
-            ErrorKind::InvalidArgument,
-            ErrorKind::NullPointer,
-            ErrorKind::InvalidUtf8,
-            ErrorKind::NotFinite,
-            ErrorKind::NotFound,
-            ErrorKind::Unsupported,
-            ErrorKind::NotStarted,
-            ErrorKind::Faulted,
-            ErrorKind::Device,
-            ErrorKind::BufferTooSmall,
-            ErrorKind::PluginRefused,
-            ErrorKind::Config,
-            ErrorKind::Io,
-            ErrorKind::Panic,
-            ErrorKind::Timeout,
-        ];
+        let kinds = ErrorKind::ALL;
         let mut seen = std::collections::HashSet::new();
         for k in kinds {
             let s = k.status();
@@ -282,6 +373,37 @@ mod tests {
         for unknown in [1, 4242, 7000, 7015, 7098, 7100, 0xdead_beef] {
             assert!(!ErrorKind::is_abi_status(unknown), "{unknown}");
         }
+    }
+
+    #[test]
+    fn the_status_table_has_one_row_per_code_with_a_name_and_a_description() {
+        let mut codes = std::collections::HashSet::new();
+        for r in STATUSES {
+            assert!(codes.insert(r.status), "duplicate code {}", r.status);
+            let name = r.name.to_str().unwrap();
+            assert!(name.starts_with("HAPTIX_STATUS_"), "{name}");
+            assert!(!r.description.to_bytes().is_empty(), "{name}");
+            assert_eq!(
+                r.kind.map(ErrorKind::status),
+                (r.status != 0).then_some(r.status)
+            );
+            assert_eq!(status_info(r.status).map(|i| i.name), Some(r.name));
+        }
+        assert_eq!(codes.len(), ErrorKind::ALL.len() + 1, "every kind and OK");
+        for k in ErrorKind::ALL {
+            assert_eq!(status_info(k.status()).unwrap().kind, Some(k));
+            assert_eq!(
+                k.describe(),
+                status_info(k.status())
+                    .unwrap()
+                    .description
+                    .to_str()
+                    .unwrap()
+            );
+        }
+        assert_eq!(ErrorKind::Io.describe(), "I/O error");
+        assert_eq!(ErrorKind::Io.status(), 7013);
+        assert!(status_info(7015).is_none() && status_info(1).is_none());
     }
 
     #[test]

@@ -72,17 +72,19 @@ int main(void) {
     EXPECT(haptix_registry_open(reg, "sim", "master", "[master]\nmass = -1.0\n", &master),
            HAPTIX_STATUS_CONFIG);
     if (master != NULL) { printf("FAIL: output written on failure\n"); return 1; }
-    EXPECT(haptix_registry_load_file(reg, "/nonexistent/libnothing_plugin.so"),
-           HAPTIX_STATUS_PLUGIN_REFUSED);
+    EXPECT(haptix_registry_load_file(reg, "/nonexistent/libnothing_plugin.so"), HAPTIX_STATUS_IO);
     EXPECT(haptix_registry_plugin_name(reg, 999, buf, sizeof buf, &n), HAPTIX_STATUS_NOT_FOUND);
 
-    /* (buf, len, out_len): size query, too small (nothing copied, length given), fits. */
+    /* (buf, len, out_len): size query, too small (cut, NUL-terminated, full length given), fits. */
     n = 0;
     EXPECT(haptix_registry_plugin_name(reg, 0, NULL, 0, &n), HAPTIX_STATUS_BUFFER_TOO_SMALL);
     printf("name_len %u\n", (unsigned)n);
     small[0] = '#';
     EXPECT(haptix_registry_plugin_name(reg, 0, small, sizeof small, &n), HAPTIX_STATUS_BUFFER_TOO_SMALL);
-    if (small[0] != '#' || n != 3) { printf("FAIL: small buffer written or wrong length\n"); return 1; }
+    if (small[0] != 's' || small[1] != '\0' || n != 3) {
+        printf("FAIL: small buffer not cut to \"s\" or wrong length\n");
+        return 1;
+    }
     EXPECT(haptix_registry_plugin_name(reg, 0, NULL, 8, &n), HAPTIX_STATUS_NULL_POINTER);
     EXPECT(haptix_registry_plugin_name(reg, 0, buf, sizeof buf, &n), HAPTIX_STATUS_OK);
     printf("plugin0 %s\n", buf);

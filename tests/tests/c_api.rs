@@ -671,8 +671,8 @@ fn the_c_conventions_hold_for_strings_struct_sizes_statuses_and_realtime() {
             out.contains("ok HAPTIX_STATUS_INVALID_ARGUMENT haptix_device_start(dev, 500.0) | invalid argument: device master is already running; stop it first"),
             "{out}"
         );
-        // The second start changed nothing: one tick at 1 kHz.
-        assert_eq!(value(&out, "after_second_start_t"), 0.001, "{out}");
+        // The second start (at 500 Hz) changed nothing: the sim still ticks at 1 kHz.
+        assert_eq!(value(&out, "after_second_start_dt"), 0.001, "{out}");
         assert!(
             out.contains("haptix_servo_new(&scfg, look, &s, &servo) | invalid argument: cpu 4096 does not exist or this process may not run on it"),
             "{out}"
@@ -737,7 +737,7 @@ fn ext_plugin(dir: &Path) -> PathBuf {
 }
 
 /// A C plugin's device extension through `haptix_device_get_extension`, its 600-byte last error
-/// read whole by the host, the same file loaded twice (two paths), start twice.
+/// read whole by the host, the same file loaded twice (two paths: listed once), start twice.
 #[test]
 fn a_c_plugin_extension_a_long_plugin_error_and_a_second_load_through_the_c_api() {
     let dir = tmp();
@@ -756,11 +756,9 @@ fn a_c_plugin_extension_a_long_plugin_error_and_a_second_load_through_the_c_api(
             &[],
         );
         assert!(out.ends_with("ok\n"), "{out}");
-        assert!(
-            out.contains("is already loaded in this registry (plugin index 1, `ext-c`)"),
-            "{out}"
-        );
-        assert!(out.contains("load_other_path 7001 | "), "{out}");
+        assert!(out.contains("load_again 0\nload_other_path 0\n"), "{out}");
+        // The sim plugin and this file, once.
+        assert!(out.contains("plugins 2 2\n"), "{out}");
         assert!(out.contains("extension answer 42 size 16\n"), "{out}");
         assert!(
             out.contains("other_version 7005 | not found: device answer has no extension `org.haptix.test.answer/2`"),

@@ -133,7 +133,8 @@ unsafe extern "C" fn plugin_last_error<P: Exported>(
 ) -> haptix_status {
     catch_unwind(|| {
         let guard = P::cell().error.lock().unwrap_or_else(|e| e.into_inner());
-        copy_message(guard.as_bytes(), buf, len, out_len)
+        // SAFETY: the host's buffer, by the ABI's contract.
+        unsafe { copy_message(guard.as_bytes(), buf, len, out_len) }
     })
     .unwrap_or(abi::HAPTIX_STATUS_PANIC)
 }
@@ -655,22 +656,32 @@ unsafe extern "C" fn device_last_error(
     let Some(d) = (unsafe { ExportedDevice::from_handle(dev) }) else {
         return abi::HAPTIX_STATUS_NULL_POINTER;
     };
-    copy_message(&d.error[..d.error_len], buf, len, out_len)
+    // SAFETY: the host's buffer, by the ABI's contract.
+    unsafe { copy_message(&d.error[..d.error_len], buf, len, out_len) }
 }
 
-/// Copies `msg` into a C buffer with the `(buf, len, out_len)` convention: truncated to `len - 1`
-/// bytes plus a NUL; `out_len` gets the full length. `buf` may be NULL when `len` is 0.
-pub(crate) fn copy_message(
+/// Copies `msg` into a C buffer with the ABI's one string rule (the snprintf rule, docs/c-api.md):
+/// when `len > 0` the buffer always ends in a NUL, with as much of `msg` as fits (cut at a UTF-8
+/// character boundary); `*out_len` (when `out_len` is not NULL) gets the full length without the NUL;
+/// `HAPTIX_STATUS_BUFFER_TOO_SMALL` when the message was cut. `buf` may be NULL only with `len == 0`
+/// (a length query; an empty message then gives `HAPTIX_STATUS_OK`). The C library uses it too.
+///
+/// # Safety
+/// `buf` is NULL or valid for `len` bytes of writes; `out_len` is NULL or valid for a write.
+#[doc(hidden)]
+pub unsafe fn copy_message(
     msg: &[u8],
     buf: *mut c_char,
     len: usize,
     out_len: *mut usize,
 ) -> haptix_status {
-    if out_len.is_null() || (buf.is_null() && len > 0) {
+    if buf.is_null() && len > 0 {
         return abi::HAPTIX_STATUS_NULL_POINTER;
     }
-    // SAFETY: `out_len` is non-NULL.
-    unsafe { *out_len = msg.len() };
+    if !out_len.is_null() {
+        // SAFETY: not NULL; valid for a write by the caller's contract.
+        unsafe { *out_len = msg.len() };
+    }
     if len == 0 {
         return if msg.is_empty() {
             abi::HAPTIX_STATUS_OK
@@ -678,8 +689,13 @@ pub(crate) fn copy_message(
             abi::HAPTIX_STATUS_BUFFER_TOO_SMALL
         };
     }
-    let n = msg.len().min(len - 1);
-    // SAFETY: `buf` has room for `len` bytes and `n < len`.
+    let mut n = msg.len().min(len - 1);
+    // Never half a character: a cut message is still valid UTF-8.
+    while n > 0 && n < msg.len() && msg[n] & 0xC0 == 0x80 {
+        n -= 1;
+    }
+    // SAFETY: `buf` has room for `len` bytes by the caller's contract and `n < len`; `msg` is the
+    // callee's own memory, never the caller's buffer.
     unsafe {
         std::ptr::copy_nonoverlapping(msg.as_ptr(), buf.cast::<u8>(), n);
         *buf.add(n) = 0;
@@ -707,4 +723,40 @@ unsafe extern "C" fn device_get_extension(
         d.device.extension(id).map_or(std::ptr::null(), |e| e.0)
     }))
     .unwrap_or(std::ptr::null())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The snprintf rule: NUL-terminated when `len > 0`, the full length, BUFFER_TOO_SMALL when cut.
+    #[test]
+    fn copy_message_cuts_with_a_nul_and_gives_the_full_length() {
+        let mut buf = [b'#' as c_char; 4];
+        let mut n = 99usize;
+        // SAFETY: `buf` has 4 bytes, `n` is writable.
+        let s = unsafe { copy_message(b"abcdef", buf.as_mut_ptr(), 4, &mut n) };
+        assert_eq!((s, n), (abi::HAPTIX_STATUS_BUFFER_TOO_SMALL, 6));
+        assert_eq!(buf.map(|b| b as u8), *b"abc\0");
+        // SAFETY: as above; NULL `out_len` is allowed.
+        let s = unsafe { copy_message(b"abc", buf.as_mut_ptr(), 4, std::ptr::null_mut()) };
+        assert_eq!(s, abi::HAPTIX_STATUS_OK);
+        // "é" is two bytes: a 3-byte buffer holds "a" and the NUL, not half of it.
+        // SAFETY: as above.
+        let s = unsafe { copy_message("aé".as_bytes(), buf.as_mut_ptr(), 3, &mut n) };
+        assert_eq!(
+            (s, n, buf[0] as u8, buf[1]),
+            (abi::HAPTIX_STATUS_BUFFER_TOO_SMALL, 3, b'a', 0)
+        );
+        // Length queries: an empty message fits in nothing.
+        // SAFETY: NULL with `len == 0`.
+        let s = unsafe { copy_message(b"", std::ptr::null_mut(), 0, &mut n) };
+        assert_eq!((s, n), (abi::HAPTIX_STATUS_OK, 0));
+        // SAFETY: as above.
+        let s = unsafe { copy_message(b"ab", std::ptr::null_mut(), 0, &mut n) };
+        assert_eq!((s, n), (abi::HAPTIX_STATUS_BUFFER_TOO_SMALL, 2));
+        // SAFETY: NULL with `len > 0` is refused before any write.
+        let s = unsafe { copy_message(b"ab", std::ptr::null_mut(), 4, &mut n) };
+        assert_eq!(s, abi::HAPTIX_STATUS_NULL_POINTER);
+    }
 }

@@ -241,20 +241,18 @@ impl PluginDevice {
         &self.lib.path
     }
 
-    /// The plugin's last error message for this device (empty when it has none).
+    /// The plugin's last error message for this device (empty when it has none), read under the
+    /// ABI's string rule (docs/c-api.md), whole also when longer than the first buffer.
     pub fn last_error(&self) -> String {
         let Some(f) = self.table.last_error else {
             return String::new();
         };
-        let mut buf = [0u8; 512];
-        let mut len = 0usize;
-        // SAFETY: a live handle and a buffer of the stated size.
-        let s = unsafe { f(self.handle, buf.as_mut_ptr().cast(), buf.len(), &mut len) };
-        if s != abi::HAPTIX_STATUS_OK && s != abi::HAPTIX_STATUS_BUFFER_TOO_SMALL {
-            return String::new();
-        }
-        let n = len.min(buf.len() - 1);
-        String::from_utf8_lossy(&buf[..n]).into_owned()
+        let handle = self.handle;
+        // SAFETY: a live handle and a buffer of the stated size (given by `read_message`).
+        crate::plugin::loader::read_message(|buf, len, out_len| unsafe {
+            f(handle, buf, len, out_len)
+        })
+        .unwrap_or_default()
     }
 
     /// Turns a status into a result, latching the device faulted on PANIC and FAULTED, and on a

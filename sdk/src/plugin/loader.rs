@@ -312,14 +312,37 @@ impl Plugin for LoadedPlugin {
 /// The plugin's message for its last failed entry call, when it gives one.
 fn entry_message(entry: &abi::haptix_plugin_entry) -> Option<String> {
     let f = entry.last_error?;
-    let mut buf = [0u8; 1024];
-    let mut len = 0usize;
-    // SAFETY: the plugin's function with a buffer of the stated size.
-    let s = unsafe { f(buf.as_mut_ptr().cast(), buf.len(), &mut len) };
-    if (s != abi::HAPTIX_STATUS_OK && s != abi::HAPTIX_STATUS_BUFFER_TOO_SMALL) || len == 0 {
-        return None;
+    // SAFETY: the plugin's function, called with a buffer of the stated size.
+    read_message(|buf, len, out_len| unsafe { f(buf, len, out_len) })
+}
+
+/// Reads a plugin's `last_error` under the ABI's string rule (docs/c-api.md): the text up to the
+/// first NUL; when the plugin says it was cut (its full length is larger), once more with a buffer
+/// of that length (up to 64 KiB). A plugin that writes nothing into a small buffer (older rule) or
+/// forgets the NUL is read safely too. `None` when it gives no message.
+pub(crate) fn read_message(
+    mut call: impl FnMut(*mut c_char, usize, *mut usize) -> abi::haptix_status,
+) -> Option<String> {
+    const LONGEST: usize = 64 * 1024;
+    let mut buf = vec![0u8; 512];
+    for _ in 0..2 {
+        let mut len = 0usize;
+        let s = call(buf.as_mut_ptr().cast(), buf.len(), &mut len);
+        if s != abi::HAPTIX_STATUS_OK && s != abi::HAPTIX_STATUS_BUFFER_TOO_SMALL {
+            return None;
+        }
+        // The NUL the rule promises, or the last byte (never read past the buffer).
+        let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len() - 1);
+        let cut = s == abi::HAPTIX_STATUS_BUFFER_TOO_SMALL || len > end;
+        if !cut || len < buf.len() || len >= LONGEST {
+            let text = String::from_utf8_lossy(&buf[..end]).into_owned();
+            return (!text.is_empty()).then_some(text);
+        }
+        buf = vec![0u8; len + 1];
     }
-    Some(String::from_utf8_lossy(&buf[..len.min(buf.len() - 1)]).into_owned())
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len() - 1);
+    let text = String::from_utf8_lossy(&buf[..end]).into_owned();
+    (!text.is_empty()).then_some(text)
 }
 
 impl LoadedPlugin {
@@ -336,5 +359,55 @@ impl LoadedPlugin {
                 self.lib.path.display()
             ),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plugin's `last_error` under the snprintf rule, with a message of `msg`.
+    fn plugin(msg: &'static [u8]) -> impl FnMut(*mut c_char, usize, *mut usize) -> u32 {
+        move |buf, len, out_len| {
+            // SAFETY: the buffers given by `read_message` are valid for `len` bytes.
+            unsafe { crate::plugin::export::copy_message(msg, buf, len, out_len) }
+        }
+    }
+
+    #[test]
+    fn a_plugin_message_is_read_whole_also_when_longer_than_the_first_buffer() {
+        assert_eq!(read_message(plugin(b"short")).as_deref(), Some("short"));
+        assert_eq!(read_message(plugin(b"")), None);
+        let long: &'static [u8] = Box::leak(vec![b'x'; 2000].into_boxed_slice());
+        assert_eq!(read_message(plugin(long)).map(|m| m.len()), Some(2000));
+    }
+
+    #[test]
+    fn a_plugin_that_writes_nothing_into_a_small_buffer_or_no_nul_is_read_safely() {
+        // The old host rule: nothing written when it does not fit, full length reported.
+        let old = |buf: *mut c_char, len: usize, out_len: *mut usize| {
+            let msg = [b'y'; 700];
+            // SAFETY: `out_len` and `buf` come from `read_message`, valid for `len` bytes.
+            unsafe {
+                *out_len = msg.len();
+                if msg.len() >= len {
+                    return abi::HAPTIX_STATUS_BUFFER_TOO_SMALL;
+                }
+                std::ptr::copy_nonoverlapping(msg.as_ptr(), buf.cast(), msg.len());
+                *buf.add(msg.len()) = 0;
+            }
+            abi::HAPTIX_STATUS_OK
+        };
+        assert_eq!(read_message(old).map(|m| m.len()), Some(700));
+        // No NUL at all, and a status of OK: the last byte is never read as text.
+        let no_nul = |buf: *mut c_char, len: usize, out_len: *mut usize| {
+            // SAFETY: as above.
+            unsafe {
+                std::ptr::write_bytes(buf, b'z', len);
+                *out_len = 3;
+            }
+            abi::HAPTIX_STATUS_OK
+        };
+        assert_eq!(read_message(no_nul).map(|m| m.len()), Some(511));
     }
 }
