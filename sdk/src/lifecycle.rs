@@ -6,7 +6,7 @@
 //! with [`Lifecycle::check_exchange`]: a NaN or infinite command is refused first (the device then
 //! applies its safe command), then a device that is not running is refused (its output is off).
 //!
-//! Nothing here allocates but the errors it returns and a fault's reason: a running exchange does not.
+//! Only the errors and a fault's reason allocate: an exchange of a running device does not.
 
 use std::ops::RangeInclusive;
 
