@@ -4,7 +4,8 @@
 #   bindings-c/install.sh --prefix DIR [--profile release|debug] [--no-build]
 #
 # Builds with `cargo build --release -p haptix-c` (unless --no-build), then copies:
-#   DIR/lib/libhaptix.so, DIR/lib/libhaptix.a, DIR/include/haptix.h, DIR/include/haptix.hpp,
+#   DIR/lib/libhaptix.so.MAJOR (its SONAME; MAJOR is HAPTIX_ABI_VERSION_MAJOR) with the link
+#   DIR/lib/libhaptix.so -> libhaptix.so.MAJOR, DIR/lib/libhaptix.a, DIR/include/haptix.h, DIR/include/haptix.hpp,
 #   DIR/lib/pkgconfig/haptix.pc (shared) and haptix-static.pc (static), DIR/lib/cmake/haptix/haptixConfig.cmake (+ ConfigVersion).
 # No root needed for a prefix you can write to (default: $HOME/.local).
 set -eu
@@ -58,14 +59,23 @@ if [ "$(uname -s)" = Darwin ]; then
     cmake_static_libs="-framework CoreFoundation;iconv;System;c;m"
 fi
 
+# The shared library's SONAME follows the ABI's major (bindings-c/build.rs sets it).
+abi_major=$(sed -n 's/^#define HAPTIX_ABI_VERSION_MAJOR \([0-9][0-9]*\)$/\1/p' "$here/include/haptix.h")
+[ -n "$abi_major" ] || { echo "install.sh: no HAPTIX_ABI_VERSION_MAJOR in haptix.h" >&2; exit 1; }
+if [ "$so" = .dylib ]; then soname="libhaptix.$abi_major.dylib"; else soname="libhaptix.so.$abi_major"; fi
+
 mkdir -p "$prefix/lib/pkgconfig" "$prefix/lib/cmake/haptix" "$prefix/include"
-cp "$lib/libhaptix$so" "$lib/libhaptix.a" "$prefix/lib/"
+rm -f "$prefix/lib/libhaptix$so" "$prefix/lib/$soname"
+cp "$lib/libhaptix$so" "$prefix/lib/$soname"
+ln -s "$soname" "$prefix/lib/libhaptix$so"
+cp "$lib/libhaptix.a" "$prefix/lib/"
 cp "$here/include/haptix.h" "$here/include/haptix.hpp" "$prefix/include/"
 abs_prefix=$(cd "$prefix" && pwd)
 subst() {
     sed -e "s|@PREFIX@|$abs_prefix|g" -e "s|@VERSION@|$version|g" -e "s|@VERSION_MAJOR@|$major|g" \
         -e "s|@VERSION_MINOR@|$minor|g" -e "s|@STATIC_LIBS@|$static_libs|g" \
-        -e "s|@CMAKE_STATIC_LIBS@|$cmake_static_libs|g" -e "s|@SO_SUFFIX@|$so|g" "$1" > "$2"
+        -e "s|@CMAKE_STATIC_LIBS@|$cmake_static_libs|g" -e "s|@SO_SUFFIX@|$so|g" \
+        -e "s|@SONAME@|$soname|g" "$1" > "$2"
 }
 subst "$here/pkg/haptix.pc.in" "$prefix/lib/pkgconfig/haptix.pc"
 subst "$here/pkg/haptix-static.pc.in" "$prefix/lib/pkgconfig/haptix-static.pc"

@@ -994,10 +994,11 @@ haptix_status haptix_registry_load_file(struct haptix_registry *registry, const 
 // `registry` is NULL or live; `out` is NULL or valid for a write.
 haptix_status haptix_registry_plugin_count(const struct haptix_registry *registry, size_t *out);
 
-// `[main]` The name of plugin `index` (`"sim"`), with the `(buf, len, out_len)` convention: the
-// string and a NUL are copied when they fit in `len` bytes; `*out_len` (when not NULL) gets the
-// length without the NUL, also when the buffer is too small (`HAPTIX_STATUS_BUFFER_TOO_SMALL`, nothing
-// copied); `buf` may be NULL when `len` is 0, to ask for the size.
+// `[main]` The name of plugin `index` (`"sim"`), with the header's one string rule, the snprintf
+// rule (docs/c-api.md): when `len > 0`, `buf` always ends in a NUL, after the whole string or as
+// much as fits (cut at a character boundary, `HAPTIX_STATUS_BUFFER_TOO_SMALL`); `*out_len` (when
+// not NULL) gets the full length without the NUL, cut or not; `buf` may be NULL only with `len`
+// 0, to ask for the length.
 //
 // # Safety
 // `registry` is NULL or live; `buf` is NULL or valid for `len` bytes; `out_len` is NULL or valid.

@@ -42,10 +42,12 @@ namespace detail {
 template <class F> std::string get_string(F f, const char *what);
 
 inline std::string last_error() {
-    char buf[512];
+    // The library keeps messages up to 1024 bytes; a cut one still ends in a NUL (docs/c-api.md).
+    char buf[1025];
     size_t n = 0;
-    if (haptix_last_error(buf, sizeof buf, &n) != HAPTIX_STATUS_OK) return std::string();
-    return std::string(buf, n);
+    haptix_status s = haptix_last_error(buf, sizeof buf, &n);
+    if (s != HAPTIX_STATUS_OK && s != HAPTIX_STATUS_BUFFER_TOO_SMALL) return std::string();
+    return std::string(buf);
 }
 
 inline void check(haptix_status s, const char *what) {

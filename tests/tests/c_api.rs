@@ -392,6 +392,38 @@ fn the_c_api_guide_examples_compile_and_run() {
     assert!(built >= 5);
 }
 
+/// `libhaptix.so.<major>`, the major of the ABI.
+fn soname() -> String {
+    format!("libhaptix.so.{}", haptix::abi::HAPTIX_ABI_VERSION_MAJOR)
+}
+
+/// The values of one tag (`SONAME`, `NEEDED`) of an ELF file's dynamic section, by `readelf -d`.
+fn dynamic(file: &Path, tag: &str) -> Vec<String> {
+    let out = Command::new("readelf")
+        .arg("-d")
+        .arg(file)
+        .output()
+        .expect("run readelf (binutils)");
+    assert!(out.status.success(), "readelf -d {}", file.display());
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| l.contains(&format!("({tag})")))
+        .filter_map(|l| Some(l.split_once('[')?.1.split_once(']')?.0.to_owned()))
+        .collect()
+}
+
+/// The built library carries its SONAME, and a program linked to it records that name.
+#[test]
+fn libhaptix_has_the_soname_of_the_abi_major() {
+    let lib = library(Link::Shared);
+    assert_eq!(dynamic(&lib, "SONAME"), [soname()]);
+    let dir = tmp();
+    let exe = build(&example("list_devices.c"), Link::Shared, dir.path());
+    assert!(dynamic(&exe, "NEEDED").contains(&soname()));
+    // It runs from the build folder, where the link name sits next to the library.
+    assert!(run(&exe, &[], &[]).contains("plugin sim 0.1.0 (built-in)"));
+}
+
 #[test]
 fn the_installed_package_works_with_pkg_config_and_cmake() {
     let prefix = tmp();
@@ -427,6 +459,20 @@ fn the_installed_package_works_with_pkg_config_and_cmake() {
     ] {
         assert!(p.join(f).is_file(), "{f} not installed");
     }
+    // The shared library under its SONAME, with the link name pointing at it.
+    let soname = soname();
+    assert!(
+        p.join("lib").join(&soname).is_file(),
+        "{soname} not installed"
+    );
+    assert_eq!(
+        std::fs::read_link(p.join("lib/libhaptix.so")).unwrap(),
+        Path::new(&soname)
+    );
+    assert_eq!(
+        dynamic(&p.join("lib/libhaptix.so"), "SONAME"),
+        [soname.as_str()]
+    );
     let pc = std::fs::read_to_string(p.join("lib/pkgconfig/haptix.pc")).unwrap();
     assert!(
         pc.contains(&format!("prefix={}\n", p.canonicalize().unwrap().display())),
@@ -462,6 +508,9 @@ fn the_installed_package_works_with_pkg_config_and_cmake() {
                 String::from_utf8_lossy(&o.stderr)
             );
             assert_at_the_wall(&run(&exe, &["simulate"], &[]));
+            if !static_ {
+                assert!(dynamic(&exe, "NEEDED").contains(&soname), "{pkg}");
+            }
         }
     }
 
@@ -501,6 +550,12 @@ fn the_installed_package_works_with_pkg_config_and_cmake() {
         String::from_utf8_lossy(&make.stderr)
     );
     let b = build_dir.path();
+    // The CMake-built programs record the SONAME, not a path to the file.
+    for exe in ["list_devices", "needle", "wall_cpp"] {
+        let needed = dynamic(&b.join(exe), "NEEDED");
+        assert!(needed.contains(&soname), "{exe}: {needed:?}");
+        assert!(needed.iter().all(|n| !n.contains('/')), "{exe}: {needed:?}");
+    }
     let out = run(&b.join("list_devices"), &[], &[]);
     assert!(out.contains("plugin sim 0.1.0 (built-in)"), "{out}");
     assert_at_the_wall(&run(&b.join("wall_static"), &["simulate"], &[]));
