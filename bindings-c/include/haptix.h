@@ -748,7 +748,8 @@ haptix_status haptix_udp_link_new(uint32_t role,
 // `path` is NULL or NUL-terminated; `key` is NULL or valid for 32 bytes of writes.
 haptix_status haptix_key_file_load(const char *path, uint8_t *key);
 
-// `[main]` Writes a new random key file (never overwrites one).
+// `[main]` Writes a new random key file (never overwrites one). A file that cannot be created (a
+// missing folder, or a file of that name exists already) is `HAPTIX_STATUS_IO`, naming it.
 //
 // # Safety
 // `path` is NULL or NUL-terminated.
@@ -926,11 +927,15 @@ haptix_status haptix_needle_config_default(struct haptix_needle_config *out);
 haptix_status haptix_needle_run(const struct haptix_needle_config *cfg,
                                 struct haptix_needle_result *out);
 
-// `[main]` Starts recording to `path` (`.csv` or `.mcap`) through a ring of `capacity` records.
+// `[main]` Starts recording to `path` (`.csv` or `.mcap`) through a ring of `capacity` records. A
+// file that cannot be created (a missing folder) is `HAPTIX_STATUS_IO`, naming it; another extension
+// is `HAPTIX_STATUS_CONFIG`.
 //
 // # Safety
 // `path` is NULL or NUL-terminated; `out` is NULL or writable.
-haptix_status haptix_recorder_new(const char *path, size_t capacity, struct haptix_recorder **out);
+haptix_status haptix_recorder_new(const char *path,
+                                  size_t capacity,
+                                  struct haptix_recorder **out);
 
 // `[servo]` Hands one record to the recorder thread; never blocks or allocates. A full ring drops
 // the record and counts it (`haptix_recorder_stop_free` reports the count).

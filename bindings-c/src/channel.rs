@@ -329,7 +329,8 @@ pub unsafe extern "C" fn haptix_key_file_load(path: *const c_char, key: *mut u8)
     })
 }
 
-/// `[main]` Writes a new random key file (never overwrites one).
+/// `[main]` Writes a new random key file (never overwrites one). A file that cannot be created (a
+/// missing folder, or a file of that name exists already) is `HAPTIX_STATUS_IO`, naming it.
 ///
 /// # Safety
 /// `path` is NULL or NUL-terminated.
@@ -338,7 +339,11 @@ pub unsafe extern "C" fn haptix_key_file_write(path: *const c_char) -> haptix_st
     guard("haptix_key_file_write", || {
         // SAFETY: NUL-terminated by the contract.
         let p = unsafe { str_arg(path, "path") }?;
-        haptix::channel::write_key_file(p)
+        // Creating the file is its only failure that is not I/O in name only (docs/c-api.md).
+        haptix::channel::write_key_file(p).map_err(|e| match e.kind() {
+            ErrorKind::Config | ErrorKind::Io => status_error(ErrorKind::Io, e.to_string()),
+            _ => e,
+        })
     })
 }
 

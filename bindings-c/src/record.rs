@@ -124,7 +124,9 @@ impl std::fmt::Debug for haptix_recorder {
     }
 }
 
-/// `[main]` Starts recording to `path` (`.csv` or `.mcap`) through a ring of `capacity` records.
+/// `[main]` Starts recording to `path` (`.csv` or `.mcap`) through a ring of `capacity` records. A
+/// file that cannot be created (a missing folder) is `HAPTIX_STATUS_IO`, naming it; another extension
+/// is `HAPTIX_STATUS_CONFIG`.
 ///
 /// # Safety
 /// `path` is NULL or NUL-terminated; `out` is NULL or writable.
@@ -138,7 +140,12 @@ pub unsafe extern "C" fn haptix_recorder_new(
         non_null(out, "out")?;
         // SAFETY: NUL-terminated by the contract.
         let p = unsafe { str_arg(path, "path") }?;
-        let (producer, recorder) = Recorder::spawn(create_sink(p)?, capacity)?;
+        // A file that cannot be created is I/O, naming it (docs/c-api.md).
+        let sink = create_sink(p).map_err(|e| match e.kind() {
+            ErrorKind::Io => status_error(ErrorKind::Io, format!("recording {p}: {e}")),
+            _ => e,
+        })?;
+        let (producer, recorder) = Recorder::spawn(sink, capacity)?;
         // SAFETY: not NULL, writable by the contract; written only on success.
         unsafe { *out = Box::into_raw(Box::new(haptix_recorder { producer, recorder })) };
         Ok(())

@@ -239,8 +239,20 @@ int main(int argc, char **argv) {
         uint8_t key[32];
         EXPECT(haptix_key_file_load(path, key), HAPTIX_STATUS_IO);
     }
+    snprintf(path, sizeof path, "%s/no_such_folder/new.key", argv[1]);
+    EXPECT(haptix_key_file_write(path), HAPTIX_STATUS_IO);
+    snprintf(path, sizeof path, "%s/new.key", argv[1]);
+    remove(path); /* from an earlier run in the same folder */
+    EXPECT(haptix_key_file_write(path), HAPTIX_STATUS_OK);
+    EXPECT(haptix_key_file_write(path), HAPTIX_STATUS_IO); /* never overwritten */
     snprintf(path, sizeof path, "%s/missing.csv", argv[1]);
     EXPECT(haptix_record_read(path, NULL, 0, &n), HAPTIX_STATUS_IO);
+    snprintf(path, sizeof path, "%s/no_such_folder/out.csv", argv[1]);
+    {
+        haptix_recorder *rec = NULL;
+        EXPECT(haptix_recorder_new(path, 16, &rec), HAPTIX_STATUS_IO);
+        CHECK(rec == NULL);
+    }
     snprintf(path, sizeof path, "%s/missing_plugin.so", argv[1]);
     EXPECT(haptix_registry_load_file(reg, path), HAPTIX_STATUS_IO);
 

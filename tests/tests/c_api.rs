@@ -754,6 +754,12 @@ fn the_c_conventions_hold_for_strings_struct_sizes_statuses_and_realtime() {
             ),
             "{out}"
         );
+        assert!(
+            out.contains(
+                "ok HAPTIX_STATUS_IO haptix_recorder_new(path, 16, &rec) | I/O error: recording "
+            ),
+            "{out}"
+        );
         assert!(out.contains("`now` is not finite"), "{out}");
         assert_eq!(value(&out, "sent_after_nan"), 1.0, "{out}");
         assert!(out.contains("received_after_nan 1 z 0.001\n"), "{out}");
