@@ -1,7 +1,8 @@
 /* Deliberately broken plugins for the loader's refusal tests. One source, one defect per build:
  *   -DNO_ENTRY        a shared library without `haptix_entry`
  *   -DABI_MAJOR=N     an entry that reports another ABI major
- *   -DABI_MINOR=N     an entry that reports a newer ABI minor
+ *   -DABI_MINOR=N     an entry that reports a newer ABI minor with a table smaller than the host's
+ *                     (a newer minor is accepted only with tables no smaller than the host reads)
  *   -DSMALL_STRUCT    an entry whose struct_size is too small
  *   -DNULL_OPEN       an entry whose required `open` is NULL
  *   -DINIT_FAILS      an entry whose `init` fails
@@ -15,7 +16,9 @@ HAPTIX_EXPORT int haptix_something_else(void) { return 42; }
 #ifndef ABI_MAJOR
 #define ABI_MAJOR HAPTIX_ABI_VERSION_MAJOR
 #endif
-#ifndef ABI_MINOR
+#ifdef ABI_MINOR
+#define NEWER_MINOR_SMALL_TABLE
+#else
 #define ABI_MINOR HAPTIX_ABI_VERSION_MINOR
 #endif
 
@@ -68,6 +71,8 @@ HAPTIX_EXPORT const haptix_plugin_entry haptix_entry = {
     { ABI_MAJOR, ABI_MINOR },
 #ifdef SMALL_STRUCT
     8,
+#elif defined(NEWER_MINOR_SMALL_TABLE)
+    sizeof(haptix_plugin_entry) - sizeof(void *), /* without `last_error` */
 #else
     sizeof(haptix_plugin_entry),
 #endif

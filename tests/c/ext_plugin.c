@@ -1,10 +1,18 @@
 /* A C plugin for the C API tests (tests/tests/c_api.rs): one master device, "answer", with a device
  * extension "org.haptix.test.answer/1" (a table whose function returns 42) and a `last_error` under
  * the string rule of docs/c-api.md; `start` at 7 Hz fails with a 600-byte message. Built at test time
- * with -std=c99 -Wall -Wextra -Werror -pedantic -fPIC -shared. */
+ * with -std=c99 -Wall -Wextra -Werror -pedantic -fPIC -shared.
+ *   -DNEWER_MINOR  built as if against the next ABI minor: it says minor + 1, and its entry, device
+ *                  and master tables are larger (a field each at the end that this host does not
+ *                  know), with struct_size saying so; the plugin is named "ext-c-newer". */
 #include <stdlib.h>
 #include <string.h>
 
+#ifdef NEWER_MINOR
+/* `haptix_entry` is defined below with a larger type: keep the header's declaration out. */
+#define HAPTIX_ENTRY_DECLARED
+#define HAPTIX_EXPORT __attribute__((visibility("default")))
+#endif
 #include "haptix.h"
 
 /* The extension's table, as its documentation would define it. */
@@ -113,11 +121,23 @@ static haptix_status master_exchange(haptix_device *d, const haptix_master_comma
     return HAPTIX_STATUS_OK;
 }
 
+#ifdef NEWER_MINOR
+static void newer_function(void) {}
+/* Tables of the next minor: the fields of this one, then one more each. */
+static const struct { haptix_master_vtable base; void (*newer)(void); } MASTER_NEWER = {
+    {sizeof MASTER_NEWER, master_exchange}, newer_function};
+static const struct { haptix_device_vtable base; void (*newer)(void); } VTABLE_NEWER = {
+    {sizeof VTABLE_NEWER, dev_info, dev_start, dev_stop, dev_status, dev_close, dev_last_error,
+     dev_get_extension, &MASTER_NEWER.base, NULL, NULL},
+    newer_function};
+#define VTABLE (VTABLE_NEWER.base)
+#else
 static const haptix_master_vtable MASTER = {sizeof(haptix_master_vtable), master_exchange};
 static const haptix_device_vtable VTABLE = {
     sizeof(haptix_device_vtable), dev_info, dev_start, dev_stop, dev_status, dev_close,
     dev_last_error, dev_get_extension, &MASTER, NULL, NULL,
 };
+#endif
 
 static haptix_status plugin_init(const char *dir) { (void)dir; return HAPTIX_STATUS_OK; }
 static void plugin_deinit(void) {}
@@ -145,6 +165,21 @@ static haptix_status plugin_open(const char *id, const char *config, haptix_devi
     return HAPTIX_STATUS_OK;
 }
 
+#ifdef NEWER_MINOR
+typedef struct newer_entry { haptix_plugin_entry base; void (*newer)(void); } newer_entry;
+HAPTIX_EXPORT const newer_entry haptix_entry = {{
+    {HAPTIX_ABI_VERSION_MAJOR, HAPTIX_ABI_VERSION_MINOR + 1},
+    sizeof(newer_entry),
+    "ext-c-newer",
+    "0.1.0",
+    plugin_init,
+    plugin_deinit,
+    plugin_enumerate,
+    plugin_open,
+    NULL, /* get_extension */
+    NULL, /* last_error */
+}, newer_function};
+#else
 HAPTIX_EXPORT const haptix_plugin_entry haptix_entry = {
     {HAPTIX_ABI_VERSION_MAJOR, HAPTIX_ABI_VERSION_MINOR},
     sizeof(haptix_plugin_entry),
@@ -157,3 +192,4 @@ HAPTIX_EXPORT const haptix_plugin_entry haptix_entry = {
     NULL, /* get_extension */
     NULL, /* last_error */
 };
+#endif

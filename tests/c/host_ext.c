@@ -1,7 +1,8 @@
 /* A C host and the extension test plugin (tests/c/ext_plugin.c): a device extension looked up by
  * id, a plugin's long last error read whole and given out under the string rule, the same plugin
  * file loaded twice (by its path and by a second path to it: listed once), start twice.
- * Usage: host_ext PLUGIN_PATH OTHER_PATH_TO_THE_SAME_FILE. Built by tests/tests/c_api.rs. */
+ * Usage: host_ext PLUGIN_PATH OTHER_PATH_TO_THE_SAME_FILE [PLUGIN_NAME, default ext-c].
+ * Built by tests/tests/c_api.rs. */
 #include <stdio.h>
 #include <string.h>
 
@@ -29,6 +30,7 @@ int main(int argc, char **argv) {
     char msg[1200], small[16];
     size_t count = 0, after = 0, n = 0;
     haptix_status s;
+    const char *name = argc > 3 ? argv[3] : "ext-c";
     if (argc < 3) return 2;
     CHECK(haptix_registry_new(&reg) == HAPTIX_STATUS_OK);
     CHECK(haptix_registry_load_file(reg, argv[1]) == HAPTIX_STATUS_OK);
@@ -44,7 +46,7 @@ int main(int argc, char **argv) {
     printf("plugins %u %u\n", (unsigned)count, (unsigned)after);
     CHECK(after == count);
 
-    CHECK(haptix_registry_open(reg, "ext-c", "answer", NULL, &dev) == HAPTIX_STATUS_OK);
+    CHECK(haptix_registry_open(reg, name, "answer", NULL, &dev) == HAPTIX_STATUS_OK);
     CHECK(haptix_device_get_extension(dev, "org.haptix.test.answer/1", &ext) == HAPTIX_STATUS_OK);
     table = (const answer_ext *)ext;
     printf("extension answer %u size %u\n", (unsigned)table->answer(), (unsigned)table->struct_size);

@@ -777,13 +777,21 @@ fn the_c_conventions_hold_for_strings_struct_sizes_statuses_and_realtime() {
 
 /// Builds tests/c/ext_plugin.c into `dir` as a plugin file.
 fn ext_plugin(dir: &Path) -> PathBuf {
+    ext_plugin_with(dir, "ext_c", &[])
+}
+
+/// Builds tests/c/ext_plugin.c as `lib<name>_plugin.so` with `-D` defines.
+fn ext_plugin_with(dir: &Path, name: &str, defines: &[&str]) -> PathBuf {
     let out = dir.join(format!(
-        "{}ext_c_plugin{}",
+        "{}{name}_plugin{}",
         std::env::consts::DLL_PREFIX,
         std::env::consts::DLL_SUFFIX
     ));
     let mut cmd = compiler(false);
     cmd.args(["-fPIC", "-shared", "-fvisibility=hidden"]);
+    for d in defines {
+        cmd.arg(format!("-D{d}"));
+    }
     cmd.arg("-I").arg(root().join("bindings-c/include"));
     cmd.arg("-o")
         .arg(&out)
@@ -835,4 +843,48 @@ fn a_c_plugin_extension_a_long_plugin_error_and_a_second_load_through_the_c_api(
         );
         assert_eq!(value(&out, "t_after_start_again"), 0.001, "{out}");
     }
+}
+
+/// A plugin built against the next ABI minor, whose tables are larger than this host's (struct_size
+/// says so), is loaded and driven: the host reads the fields it knows (docs/writing-a-plugin.md).
+/// One whose entry is smaller than the host reads is refused, naming both versions (the
+/// `abi_minor` broken fixture, tests/tests/refusals.rs).
+#[test]
+fn a_plugin_of_a_newer_abi_minor_with_larger_tables_is_accepted() {
+    let dir = tmp();
+    let folder = dir.path().join("plugins");
+    std::fs::create_dir(&folder).unwrap();
+    let plugin = ext_plugin_with(&folder, "newer_minor", &["NEWER_MINOR"]);
+    let host = haptix::abi::HAPTIX_ABI_VERSION;
+    let loaded = haptix::plugin::LoadedPlugin::load(&plugin).expect("a newer minor is accepted");
+    assert_eq!(loaded.abi_version(), (host.major, host.minor + 1));
+    let other = folder.join("same_file.so");
+    std::os::unix::fs::symlink(&plugin, &other).unwrap();
+    let src = root().join("tests/c/host_ext.c");
+    let exe = build(&src, Link::Shared, dir.path());
+    let out = run(
+        &exe,
+        &[
+            plugin.to_str().unwrap(),
+            other.to_str().unwrap(),
+            "ext-c-newer",
+        ],
+        &[],
+    );
+    assert!(out.ends_with("ok\n"), "{out}");
+    assert!(out.contains("extension answer 42 size 16\n"), "{out}");
+    assert_eq!(value(&out, "t_after_start_again"), 0.001, "{out}");
+
+    let small = haptix::plugin::LoadedPlugin::load(haptix_tests::broken_plugin("abi_minor"))
+        .expect_err("a newer minor with a smaller entry is refused");
+    let need = std::mem::size_of::<haptix::abi::haptix_plugin_entry>();
+    assert!(
+        small.to_string().contains(&format!(
+            "ABI version 1.99 is newer than the host's {}.{}, and its `haptix_entry.struct_size` {} is smaller than the {need} the host reads",
+            host.major,
+            host.minor,
+            need - std::mem::size_of::<usize>()
+        )),
+        "{small}"
+    );
 }

@@ -78,8 +78,9 @@ impl LoadedPlugin {
     /// Loads the plugin file at `path`, checks its ABI and calls its `init`.
     ///
     /// Refusals (all [`ErrorKind::PluginRefused`], each naming the file): not a shared library; no
-    /// `haptix_entry` symbol; ABI major differs from the host's; ABI minor newer than the host's;
-    /// `struct_size` too small; a required function pointer NULL; `init` failed.
+    /// `haptix_entry` symbol; ABI major differs from the host's; `struct_size` smaller than the
+    /// host's struct (also for a newer ABI minor, which is accepted otherwise: the host reads only the
+    /// fields it knows); a required function pointer NULL; `init` failed.
     ///
     /// A file is loaded (and its `init` called) once per process: loading it again while it is loaded
     /// returns the same plugin, so one registry dropping it never deinitialises it under another.
@@ -138,16 +139,19 @@ impl LoadedPlugin {
                 ),
             ));
         }
-        if version.minor > host.minor {
+        // A newer minor only adds at the ends of tables: accepted when its tables are no smaller
+        // than this host's (their `struct_size` says), whose fields are then all it reads.
+        let need = struct_size::<abi::haptix_plugin_entry>();
+        if version.minor > host.minor && size < need {
             return Err(refuse(
                 path,
                 format!(
-                    "ABI version {}.{} is newer than the host's {}.{}; update the host",
+                    "ABI version {}.{} is newer than the host's {}.{}, and its \
+                     `haptix_entry.struct_size` {size} is smaller than the {need} the host reads",
                     version.major, version.minor, host.major, host.minor
                 ),
             ));
         }
-        let need = struct_size::<abi::haptix_plugin_entry>();
         if size < need {
             return Err(refuse(
                 path,
