@@ -139,6 +139,15 @@ class device {
         return s;
     }
 
+    /// [main] The device's extension table for a versioned id, or nullptr when it has none.
+    const void *extension(const char *id) const {
+        const void *table = nullptr;
+        haptix_status s = haptix_device_get_extension(raw_, id, &table);
+        if (s == HAPTIX_STATUS_NOT_FOUND) return nullptr;
+        detail::check(s, "haptix_device_get_extension");
+        return table;
+    }
+
     /// [any] The device's last error message.
     std::string last_error() const {
         return detail::get_string(
@@ -259,6 +268,19 @@ class servo {
         haptix_servo_stats s{};
         detail::check(haptix_servo_get_stats(raw_, &s), "haptix_servo_get_stats");
         return s;
+    }
+    /// [any] What real-time scheduling the servo thread got (haptix_servo_get_realtime).
+    haptix_servo_realtime realtime() const {
+        haptix_servo_realtime r{};
+        r.struct_size = sizeof r;
+        detail::check(haptix_servo_get_realtime(raw_, &r), "haptix_servo_get_realtime");
+        return r;
+    }
+    /// [any] The same in words, with the system's reason for a refusal.
+    std::string realtime_message() const {
+        return detail::get_string(
+            [this](char *b, size_t l, size_t *n) { return haptix_servo_realtime_message(raw_, b, l, n); },
+            "haptix_servo_realtime_message");
     }
     /// [any] True once the callable returned false (or threw).
     bool finished() const {
