@@ -5,7 +5,9 @@ use std::ffi::{CString, c_char, c_void};
 use haptix::abi::struct_size;
 use haptix::{CutaneousCommand, Device, DeviceStatus, Error, MasterCommand, SlaveCommand};
 
-use crate::ffi::{ErrorText, copy_out, guard, guard_with, non_null, str_arg, write_out};
+use crate::ffi::{
+    ErrorText, check_size, copy_out, guard, guard_with, non_null, str_arg, write_out,
+};
 use crate::{
     HAPTIX_DEVICE_FAULTED, HAPTIX_DEVICE_IDLE, HAPTIX_DEVICE_RUNNING, haptix_cutaneous_command,
     haptix_cutaneous_state, haptix_device_info, haptix_master_command, haptix_master_state,
@@ -102,13 +104,8 @@ pub unsafe extern "C" fn haptix_device_get_info(
     let body = |d: &mut dyn Device| -> haptix::Result<()> {
         non_null(out, "out")?;
         // SAFETY: not NULL (checked); `struct_size` is the first field, readable by the contract.
-        let given = unsafe { (*out).struct_size };
+        unsafe { check_size(out, "out", "set it to sizeof(haptix_device_info)") }?;
         let need = struct_size::<haptix_device_info>();
-        if given < need {
-            return Err(Error::invalid(format!(
-                "out->struct_size is {given}, this library needs {need}: set it to sizeof(haptix_device_info)"
-            )));
-        }
         let [id, name, vendor, model, serial] = strings.expect("device checked non-NULL");
         let i = d.info();
         let info = haptix_device_info {
@@ -123,7 +120,7 @@ pub unsafe extern "C" fn haptix_device_get_info(
             serial,
             limits: i.limits.into(),
         };
-        // SAFETY: valid for `given` >= `need` bytes of writes by the contract.
+        // SAFETY: valid for `struct_size` >= `need` bytes of writes (checked) by the contract.
         unsafe { write_out(out, info) };
         Ok(())
     };

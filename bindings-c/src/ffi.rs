@@ -190,13 +190,13 @@ pub(crate) unsafe fn copy_out(
     }
 }
 
-/// Reads a struct that starts with `u32 struct_size` under the header's one size rule
-/// (docs/c-api.md): a larger size is accepted and only the fields this library knows are read; a
-/// smaller one is `HAPTIX_STATUS_INVALID_ARGUMENT`.
+/// Checks the `u32 struct_size` a struct starts with under the header's one size rule
+/// (docs/c-api.md): a larger size is accepted, a smaller one is `HAPTIX_STATUS_INVALID_ARGUMENT`.
+/// Reads nothing else (an output struct may be uninitialised past its size field).
 ///
 /// # Safety
-/// `p` is not NULL and valid for reads of its own `struct_size` bytes, which start with a `u32`.
-pub(crate) unsafe fn read_sized<T: Copy>(p: *const T, what: &str, fill: &str) -> haptix::Result<T> {
+/// `p` is not NULL and valid for reads of the `u32` it starts with.
+pub(crate) unsafe fn check_size<T>(p: *const T, what: &str, fill: &str) -> haptix::Result<()> {
     // SAFETY: every such struct starts with its `u32 struct_size`, readable by the contract.
     let given = unsafe { p.cast::<u32>().read() };
     let need = haptix::abi::struct_size::<T>();
@@ -205,7 +205,18 @@ pub(crate) unsafe fn read_sized<T: Copy>(p: *const T, what: &str, fill: &str) ->
             "{what}->struct_size is {given}, smaller than this library's {need}: {fill}"
         )));
     }
-    // SAFETY: the caller's struct holds at least `need` bytes (checked), ours is its prefix.
+    Ok(())
+}
+
+/// Reads an input struct that starts with `u32 struct_size` ([`check_size`]): only the fields this
+/// library knows.
+///
+/// # Safety
+/// `p` is not NULL and valid for reads of its own `struct_size` bytes, which start with a `u32`.
+pub(crate) unsafe fn read_sized<T: Copy>(p: *const T, what: &str, fill: &str) -> haptix::Result<T> {
+    // SAFETY: the caller's contract.
+    unsafe { check_size(p, what, fill) }?;
+    // SAFETY: the caller's struct holds at least our size (checked), ours is its prefix.
     Ok(unsafe { p.read() })
 }
 

@@ -61,15 +61,18 @@ thread_local! {
 /// "unknown status N" in this thread's buffer, valid until the next such call on the thread.
 fn unknown_status(status: haptix_status) -> *const c_char {
     use std::io::Write as _;
-    UNKNOWN.with(|b| match b.try_borrow_mut() {
-        Ok(mut b) => {
-            *b = [0; 32];
-            // 15 + at most 10 digits + NUL fit in 32 bytes: the write cannot fail.
-            let _ = write!(&mut b[..31], "unknown status {status}");
-            b.as_ptr().cast()
-        }
-        Err(_) => c"unknown status".as_ptr(),
-    })
+    // `try_with`: never a panic, also while the thread's storage is being torn down.
+    UNKNOWN
+        .try_with(|b| match b.try_borrow_mut() {
+            Ok(mut b) => {
+                *b = [0; 32];
+                // 15 + at most 10 digits + NUL fit in 32 bytes: the write cannot fail.
+                let _ = write!(&mut b[..31], "unknown status {status}");
+                b.as_ptr().cast()
+            }
+            Err(_) => c"unknown status".as_ptr(),
+        })
+        .unwrap_or(c"unknown status".as_ptr())
 }
 
 /// `[any]` A NUL-terminated description of a status code, from the one table of statuses that the

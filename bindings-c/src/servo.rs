@@ -10,7 +10,7 @@ use haptix::servo::{
 };
 use haptix::{Error, ErrorKind};
 
-use crate::ffi::{copy_out, guard, non_null, read_sized, status_error, write_out};
+use crate::ffi::{check_size, copy_out, guard, non_null, read_sized, status_error, write_out};
 use crate::haptix_status;
 
 /// The callback asks for another tick.
@@ -369,13 +369,7 @@ pub unsafe extern "C" fn haptix_servo_get_realtime(
         // SAFETY: the caller's contract.
         let (s, rt) = unsafe { realtime_of(servo) }?;
         // SAFETY: not NULL; valid for its own `struct_size` by the contract.
-        unsafe {
-            read_sized(
-                out.cast_const(),
-                "out",
-                "set it to sizeof(haptix_servo_realtime)",
-            )
-        }?;
+        unsafe { check_size(out, "out", "set it to sizeof(haptix_servo_realtime)") }?;
         let r = haptix_servo_realtime {
             struct_size: struct_size::<haptix_servo_realtime>(),
             fifo: state_of(&rt.fifo),
