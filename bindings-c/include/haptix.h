@@ -579,8 +579,10 @@ typedef struct haptix_device_vtable {
   uint32_t (*status)(struct haptix_device *device);
   // `[main]` Zeroes output and frees the device; `device` is invalid afterwards.
   void (*close)(struct haptix_device *device);
-  // `[any]` Copies the last error message (UTF-8, NUL-terminated, truncated to `len`) into `buf`
-  // and its full length (without NUL) into `out_len`. May be NULL.
+  // `[any]` Copies the last error message into `buf` by the string rule: UTF-8, always
+  // NUL-terminated when `len > 0` (cut to fit, then `HAPTIX_STATUS_BUFFER_TOO_SMALL`), the full
+  // length without NUL in `out_len` when it is not NULL; `buf` may be NULL only with `len == 0`.
+  // May be NULL.
   haptix_status (*last_error)(struct haptix_device *device, char *buf, size_t len, size_t *out_len);
   // `[any]` A device extension table by id, or NULL. May be NULL.
   const void *(*get_extension)(struct haptix_device *device, const char *id);

@@ -14,7 +14,8 @@
 //! - Every function is tagged with its thread: `[main]` (open, configure; may allocate and block),
 //!   `[servo]` (one tick; never blocks, allocates or panics) or `[any]`.
 //! - Status codes are `uint32_t` ([`haptix_status`]); `HAPTIX_STATUS_OK` is 0. Outputs are written only
-//!   on success. Strings are NUL-terminated UTF-8 owned by the side that made them.
+//!   on success, but for a string cut to fit a small buffer (the string rule of `last_error`).
+//!   Strings are NUL-terminated UTF-8 owned by the side that made them.
 //! - A Rust plugin built with [`export_plugin!`](crate::export_plugin) catches every panic and returns
 //!   `HAPTIX_STATUS_PANIC`; the device is then latched faulted with zero output. A C plugin returning
 //!   `HAPTIX_STATUS_PANIC` or `HAPTIX_STATUS_FAULTED` must have put its device in its safe state.
@@ -346,8 +347,10 @@ pub struct haptix_device_vtable {
     pub status: Option<unsafe extern "C" fn(device: *mut haptix_device) -> u32>,
     /// `[main]` Zeroes output and frees the device; `device` is invalid afterwards.
     pub close: Option<unsafe extern "C" fn(device: *mut haptix_device)>,
-    /// `[any]` Copies the last error message (UTF-8, NUL-terminated, truncated to `len`) into `buf`
-    /// and its full length (without NUL) into `out_len`. May be NULL.
+    /// `[any]` Copies the last error message into `buf` by the string rule: UTF-8, always
+    /// NUL-terminated when `len > 0` (cut to fit, then `HAPTIX_STATUS_BUFFER_TOO_SMALL`), the full
+    /// length without NUL in `out_len` when it is not NULL; `buf` may be NULL only with `len == 0`.
+    /// May be NULL.
     pub last_error: Option<
         unsafe extern "C" fn(
             device: *mut haptix_device,

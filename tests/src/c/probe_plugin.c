@@ -145,11 +145,17 @@ static haptix_status master_exchange(haptix_device *d, const haptix_master_comma
 }
 
 static haptix_status dev_last_error(haptix_device *d, char *buf, size_t len, size_t *out_len) {
+    /* The string rule: NUL-terminated when len > 0, cut to fit, full length in out_len. */
     const char *e = self_of(d)->error != NULL ? self_of(d)->error : "";
     size_t n = strlen(e);
-    if (out_len == NULL) return HAPTIX_STATUS_NULL_POINTER;
-    *out_len = n;
-    if (buf == NULL || n >= len) return HAPTIX_STATUS_BUFFER_TOO_SMALL;
+    if (buf == NULL && len > 0) return HAPTIX_STATUS_NULL_POINTER;
+    if (out_len != NULL) *out_len = n;
+    if (len == 0) return n == 0 ? HAPTIX_STATUS_OK : HAPTIX_STATUS_BUFFER_TOO_SMALL;
+    if (n >= len) {
+        memcpy(buf, e, len - 1);
+        buf[len - 1] = '\0';
+        return HAPTIX_STATUS_BUFFER_TOO_SMALL;
+    }
     memcpy(buf, e, n + 1);
     return HAPTIX_STATUS_OK;
 }
