@@ -4,7 +4,7 @@
 
 use std::process::{Command, Stdio};
 
-use haptix::record::{Side, read_csv, read_mcap};
+use haptix::record::{Side, TickRecord, read_csv, read_mcap};
 use haptix_tests::example_binary;
 
 fn free_port() -> u16 {
@@ -99,12 +99,23 @@ fn master_and_slave_processes_teleoperate_and_record() {
         .map(|r| r.force_measured.z)
         .fold(0.0, f64::max);
     assert!(felt > 0.5, "master rendered {felt} N");
-    // Before the slave connected the channel was silent, and the master's force was zero then.
-    assert_eq!(master_rows[0].force_applied, haptix::Vec3::ZERO);
-    assert_ne!(
-        master_rows[0].safety & haptix::servo::Events::CHANNEL_SILENT,
-        0
+    // While the channel was silent the master's force was zero. The silent ticks are the first few
+    // when the master's loop starts before the slave's first message arrives, none when the slave
+    // was quicker (the two processes race): every one there is must be at zero force.
+    let silent: Vec<&TickRecord> = master_rows
+        .iter()
+        .filter(|r| r.safety & haptix::servo::Events::CHANNEL_SILENT != 0)
+        .collect();
+    assert!(
+        silent.iter().all(|r| r.force_applied == haptix::Vec3::ZERO),
+        "force while the channel was silent: {:?}",
+        silent
+            .iter()
+            .find(|r| r.force_applied != haptix::Vec3::ZERO)
     );
+    if master_rows[0].safety & haptix::servo::Events::CHANNEL_SILENT == 0 {
+        eprintln!("teleop: the slave's first message came before the master's first tick");
+    }
 }
 
 #[test]
