@@ -108,6 +108,18 @@ impl SideEnergy {
     /// sample, with the budget it was decided against.
     pub(crate) fn limit(&self, tau_tl: Vec3, committed: Vec3, v: Vec3, h: f64) -> Decision {
         let budget = plan(committed, v, h, self.beta, self.h_min, &self.model);
+        // A state that is not a number (never from a checked device) lets nothing pass, whichever
+        // the layer.
+        if self.enforced && !(budget.energy.is_finite() && budget.velocity.is_finite()) {
+            return Decision {
+                tau_pl: Vec3::ZERO,
+                figure: 0.0,
+                budget: Budget {
+                    energy: 0.0,
+                    velocity: Vec3::ZERO,
+                },
+            };
+        }
         let (tau_pl, figure) = if !self.enforced {
             (tau_tl, 1.0)
         } else {

@@ -265,11 +265,14 @@ pub fn plan(
 /// negative), the scaled force never takes more than the budget.
 #[inline]
 pub fn gamma(tau: crate::Vec3, budget: &Budget, model: &WorkModel) -> f64 {
-    if budget.energy <= 0.0 {
+    // `!(x > 0)` also catches NaN: a budget or a prediction that is not a number lets nothing pass.
+    if !(budget.energy > 0.0) {
         return 0.0;
     }
     let w = model.work(tau, budget.velocity);
-    if w > 0.0 {
+    if w.is_nan() {
+        0.0
+    } else if w > 0.0 {
         (budget.energy / w).min(1.0)
     } else {
         1.0
@@ -347,6 +350,9 @@ mod tests {
         assert_eq!(gamma(Vec3::Z * 2.0, &b(w * 2.0, v), &m), 1.0);
         // The second-order term: at rest a force still does work on a free mass...
         assert!(gamma(Vec3::Z * 2.0, &b(1e-9, Vec3::ZERO), &m) < 1.0);
+        // A budget or velocity that is not a number lets nothing pass.
+        assert_eq!(gamma(Vec3::Z, &b(f64::NAN, v), &m), 0.0);
+        assert_eq!(gamma(Vec3::Z, &b(1e-3, Vec3::splat(f64::NAN)), &m), 0.0);
         // ...but none while a hand holds the device against it (F_ext = -F).
         let held = WorkModel {
             external: -Vec3::Z * 2.0,

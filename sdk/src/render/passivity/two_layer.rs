@@ -373,4 +373,21 @@ mod tests {
         // The split still reports the layer's decision: nothing of the -1 N was cut.
         assert_eq!(m.split_probe().read().tau_pl, -Vec3::Z);
     }
+
+    /// A velocity that is not a number (a device the host did not check) lets no force through,
+    /// with either layer.
+    #[test]
+    fn a_state_that_is_not_a_number_lets_nothing_through() {
+        for layer in [
+            Layer::TwoLayer,
+            Layer::Tdpa(TdpaConfig {
+                v_min: 1e-4,
+                a_max: 200.0,
+            }),
+        ] {
+            let mut m = PassivityMaster::new(config(layer)).unwrap();
+            let (f, _) = tick(&mut m, Vec3::Z * 2.0, Vec3::new(f64::NAN, 0.0, 0.0));
+            assert_eq!(f, Vec3::ZERO, "{layer:?}");
+        }
+    }
 }
