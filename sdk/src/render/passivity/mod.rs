@@ -265,8 +265,8 @@ pub fn plan(
 /// negative), the scaled force never takes more than the budget.
 #[inline]
 pub fn gamma(tau: crate::Vec3, budget: &Budget, model: &WorkModel) -> f64 {
-    // `!(x > 0)` also catches NaN: a budget or a prediction that is not a number lets nothing pass.
-    if !(budget.energy > 0.0) {
+    // A budget or a prediction that is not a number lets nothing pass.
+    if budget.energy.is_nan() || budget.energy <= 0.0 {
         return 0.0;
     }
     let w = model.work(tau, budget.velocity);
