@@ -348,18 +348,8 @@ fn predictive(c: &mut Criterion) {
             state.position.z = -0.008 + 0.002 * ((i % 400) as f64 * 0.0157).sin();
             state.velocity.z = 0.003;
             outbox.clear();
-            let mut ctx = MasterContext {
-                t: i as f64 * dt,
-                dt,
-                master: &state,
-                cutaneous: None,
-                inbox: black_box(&inbox),
-                outbox: &mut outbox,
-                force: Vec3::ZERO,
-                fingertip_force: Vec3::ZERO,
-                aux: [0.0; 4],
-                safety: None,
-            };
+            let mut ctx =
+                MasterContext::new(i as f64 * dt, dt, &state, black_box(&inbox), &mut outbox);
             master.tick(&mut ctx);
             black_box(ctx.force)
         })

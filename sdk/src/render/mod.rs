@@ -54,7 +54,29 @@ pub struct MasterContext<'a> {
     pub safety: Option<&'a ForceSafety>,
 }
 
-impl MasterContext<'_> {
+impl<'a> MasterContext<'a> {
+    /// The context of one tick with no cutaneous state and no safety layer, and the outputs at zero.
+    pub fn new(
+        t: f64,
+        dt: f64,
+        master: &'a MasterState,
+        inbox: &'a [Message],
+        outbox: &'a mut Outbox,
+    ) -> Self {
+        MasterContext {
+            t,
+            dt,
+            master,
+            cutaneous: None,
+            inbox,
+            outbox,
+            force: Vec3::ZERO,
+            fingertip_force: Vec3::ZERO,
+            aux: [0.0; 4],
+            safety: None,
+        }
+    }
+
     /// The force the master will really apply from the next exchange on when the half outputs
     /// `force` (N): what the safety layer's clamp, rate limit and velocity check let through. A half
     /// that keeps energy books (the passivity layer) plans with this, not with its own output.

@@ -331,18 +331,15 @@ impl MasterSide {
         };
         let state: MasterState = m.exchange(Some(&command))?;
         let cut = self.exchange_cutaneous()?;
-        let mut ctx = MasterContext {
-            t: tick.t,
-            dt: tick.dt,
-            master: &state,
-            cutaneous: cut.as_ref(),
-            inbox: &self.wire.inbox,
-            outbox: &mut self.wire.outbox,
-            force: Vec3::ZERO,
-            fingertip_force: Vec3::ZERO,
-            aux: [0.0; 4],
-            safety: Some(&self.force_safety),
-        };
+        let mut ctx = MasterContext::new(
+            tick.t,
+            tick.dt,
+            &state,
+            &self.wire.inbox,
+            &mut self.wire.outbox,
+        );
+        ctx.cutaneous = cut.as_ref();
+        ctx.safety = Some(&self.force_safety);
         self.pipeline.tick(&mut ctx);
         let (desired, fingertip_desired, aux) = (ctx.force, ctx.fingertip_force, ctx.aux);
         let (force, ev) = self

@@ -271,18 +271,7 @@ mod tests {
             force: f,
         }];
         let mut outbox = Outbox::new();
-        let mut ctx = MasterContext {
-            t: 0.0,
-            dt: 1e-3,
-            master: &state,
-            cutaneous: None,
-            inbox: &inbox,
-            outbox: &mut outbox,
-            force: Vec3::ZERO,
-            fingertip_force: Vec3::ZERO,
-            aux: [0.0; 4],
-            safety: None,
-        };
+        let mut ctx = MasterContext::new(0.0, 1e-3, &state, &inbox, &mut outbox);
         m.tick(&mut ctx);
         (ctx.force, ctx.aux)
     }
@@ -353,18 +342,8 @@ mod tests {
             force: -Vec3::Z,
         }];
         let mut outbox = Outbox::new();
-        let mut ctx = MasterContext {
-            t: 0.0,
-            dt: 1e-3,
-            master: &state,
-            cutaneous: None,
-            inbox: &inbox,
-            outbox: &mut outbox,
-            force: Vec3::ZERO,
-            fingertip_force: Vec3::ZERO,
-            aux: [0.0; 4],
-            safety: Some(&safety),
-        };
+        let mut ctx = MasterContext::new(0.0, 1e-3, &state, &inbox, &mut outbox);
+        ctx.safety = Some(&safety);
         m.tick(&mut ctx);
         let expected = 5.0 * 0.30375 / 0.6875;
         assert!((ctx.force.z - expected).abs() < 1e-9, "{}", ctx.force);

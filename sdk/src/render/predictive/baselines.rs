@@ -199,18 +199,7 @@ mod tests {
             .into_iter()
             .collect();
         let mut outbox = Outbox::new();
-        let mut ctx = MasterContext {
-            t,
-            dt: 5e-3,
-            master: &master,
-            cutaneous: None,
-            inbox: &inbox,
-            outbox: &mut outbox,
-            force: Vec3::ZERO,
-            fingertip_force: Vec3::ZERO,
-            aux: [0.0; 4],
-            safety: None,
-        };
+        let mut ctx = MasterContext::new(t, 5e-3, &master, &inbox, &mut outbox);
         half.tick(&mut ctx);
         let force = ctx.force;
         assert!(matches!(outbox[0], Message::MasterState { .. }));

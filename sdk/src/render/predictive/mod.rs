@@ -432,18 +432,7 @@ mod tests {
             ..Default::default()
         };
         let mut outbox = Outbox::new();
-        let mut ctx = MasterContext {
-            t,
-            dt: 5e-3,
-            master: &master,
-            cutaneous: None,
-            inbox,
-            outbox: &mut outbox,
-            force: Vec3::ZERO,
-            fingertip_force: Vec3::ZERO,
-            aux: [0.0; 4],
-            safety: None,
-        };
+        let mut ctx = MasterContext::new(t, 5e-3, &master, inbox, &mut outbox);
         m.tick(&mut ctx);
         let out = (ctx.force, ctx.aux);
         assert_eq!(outbox.len(), 1);
